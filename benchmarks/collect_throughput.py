@@ -42,18 +42,28 @@ def one_run(config: CollectConfig, workers: int) -> tuple[float, int, int, int, 
         shutil.rmtree(out.parent, ignore_errors=True)
 
 
-def startup_seconds(config: CollectConfig) -> float:
-    """What one worker spends before its first episode: building its runner and the first
-    episode of every layout (each layout is grounded once, on first use)."""
-    start = time.perf_counter()
+def startup_seconds(config: CollectConfig) -> tuple[float, float]:
+    """(wall, CPU) seconds one worker spends before its first episode: building its runner and
+    the planning context of every layout (each layout is grounded once, on first use)."""
+    start, cpu = time.perf_counter(), time.process_time()
     worker = ShardWorker(config)
     scenes = set()
     for index in range(200):
         task = worker.runner.env.sampler.task(config.split, index, config.seed)
         if task.scene not in scenes:
             scenes.add(task.scene)
-            worker.runner.context(task.scene)
-    return time.perf_counter() - start
+            context = worker.runner.context(task.scene)
+            context.task(*_first_problem(worker, task))
+    return time.perf_counter() - start, time.process_time() - cpu
+
+
+def _first_problem(worker: ShardWorker, task) -> tuple:
+    """A planning problem of the task, so that the layout's universe gets grounded."""
+    from symplan.world.expert import GoalSpec, choose_chunk
+
+    world, state, goal = worker.runner.env.sampler.initial_state(task)
+    chunk = choose_chunk(world, state, GoalSpec.of(world, goal), 2)
+    return state, chunk.items, chunk.places, chunk.spec
 
 
 def main() -> int:
@@ -69,14 +79,16 @@ def main() -> int:
     config = CollectConfig(split=args.split, episodes=args.episodes, seed=0,
                            shard_size=args.shard_size,
                            expert=ExpertConfig(planner=args.planner))
-    setup = startup_seconds(config)
+    setup, setup_cpu = startup_seconds(config)
     print(f"# collect-expert throughput: split {args.split}, {args.episodes} episodes per run, "
           f"median of {args.repeats} runs, planner {args.planner}, {os.cpu_count()} CPUs")
-    print(f"# worker start-up (imports excluded; layouts grounded): {setup:.1f} s")
+    print(f"# worker start-up (imports excluded; layouts grounded): {setup:.1f} s wall, "
+          f"{setup_cpu:.1f} s CPU")
     print()
     print("| workers | wall s (median) | trajectories/s | steps/s | success | "
-          f"projected {TARGET_EPISODES:,} episodes | worker CPU ms/episode |")
-    print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+          f"projected {TARGET_EPISODES:,} episodes | worker CPU ms/episode | "
+          "without start-up |")
+    print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for workers in args.workers:
         runs = [one_run(config, workers) for _ in range(args.repeats)]
         wall = statistics.median(r[0] for r in runs)
@@ -87,10 +99,12 @@ def main() -> int:
         projected = setup + TARGET_EPISODES / steady
         print(f"| {workers} | {wall:.1f} | {rate:.2f} | {steps / wall:.0f} | "
               f"{successes / episodes:.3f} | {projected / 60:.0f} min | "
-              f"{cpu / episodes * 1000:.0f} |")
+              f"{cpu / episodes * 1000:.1f} | "
+              f"{(cpu - workers * setup_cpu) / episodes * 1000:.1f} |")
     print()
-    print("# worker CPU ms/episode includes each worker's one-off grounding of every layout; "
-          "on an idle machine, trajectories/s ~ workers x 1000 / (that figure).")
+    print("# worker CPU ms/episode includes each worker's one-off start-up (grounding every "
+          "layout); 'without start-up' subtracts it. On idle cores, trajectories/s ~ workers x "
+          "1000 / (that figure).")
     return 0
 
 

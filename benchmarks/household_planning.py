@@ -183,8 +183,10 @@ def run_planner(planner: str, instance: dict, limits: peers.Limits) -> peers.Run
 
 
 def measure(planner: str, instance: dict, args: argparse.Namespace, problem: Problem) -> dict:
-    times, run = [], None
-    limits = peers.Limits(args.time_limit, args.memory_limit)
+    """Run ``planner`` up to ``--repeats`` times; the median wall and CPU seconds of the runs
+    (a failed repeat of a solved instance counts as the limit)."""
+    times, cpus, run = [], [], None
+    limits = peers.Limits(args.time_limit, args.memory_limit, clock=args.clock)
     for attempt in range(args.repeats):
         current = run_planner(planner, instance, limits)
         if attempt == 0:
@@ -192,16 +194,19 @@ def measure(planner: str, instance: dict, args: argparse.Namespace, problem: Pro
         if not current.solved:
             if attempt == 0:
                 break
-            times.append(args.time_limit)
+            times.append(limits.wall_seconds)
+            cpus.append(args.time_limit)
         else:
             times.append(current.wall_time)
+            cpus.append(current.cpu_time if current.cpu_time is not None else current.wall_time)
     assert run is not None
     valid = None
     if run.solved and not args.no_validate:
         valid = validate_plan(problem, run.plan).valid
     return {"status": run.status if valid is not False else "invalid",
             "time": statistics.median(times) if times else run.wall_time,
-            "length": run.length, "detail": run.detail}
+            "cpu": statistics.median(cpus) if cpus else run.cpu_time,
+            "runs": len(times), "length": run.length, "detail": run.detail}
 
 
 def _save(path: Path, results: dict) -> None:
@@ -211,15 +216,16 @@ def _save(path: Path, results: dict) -> None:
 def table(instances: list[dict], results: dict, planners: list[str]) -> str:
     """One row per (N, K). Medians are over the instances every planner solved; where there are
     none, over each planner's own solved instances, marked ``*``. Ratios pair a symplan row
-    with an FD row over the instances both solved."""
+    with an FD row over the instances both solved: median CPU (and wall) seconds of the one
+    over the other, and how many of those plans are no longer than FD's."""
     cells = sorted({(i["n"], i["k"]) for i in instances})
     pairs = [(m, f) for m in ("symplan", "household") for f in ("fd", "fd-strips")
              if m in planners and f in planners]
     head = ["N", "K"]
     for p in planners:
-        head += [f"{LABELS[p]} solved", "median s", "median len"]
+        head += [f"{LABELS[p]} solved", "median CPU s", "median wall s", "median len"]
     for mine, fd in pairs:
-        head += [f"{mine} / {fd} time", f"{mine} len <= {fd}"]
+        head += [f"{mine} / {fd} CPU (wall)", f"{mine} len <= {fd}"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for n, k in cells:
         group = [i for i in instances if (i["n"], i["k"]) == (n, k)]
@@ -231,8 +237,10 @@ def table(instances: list[dict], results: dict, planners: list[str]) -> str:
         for p in planners:
             over, mark = (common, "") if common else (solved[p], "*")
             t = [got[p][i]["time"] for i in over]
+            c = [got[p][i].get("cpu", got[p][i]["time"]) for i in over]
             ln = [got[p][i]["length"] for i in over]
             row += [f"{len(solved[p])}/{len(group)}",
+                    f"{statistics.median(c):.2f}{mark}" if c else "-",
                     f"{statistics.median(t):.2f}{mark}" if t else "-",
                     f"{statistics.median(ln):g}{mark}" if ln else "-"]
         for mine, fd in pairs:
@@ -240,10 +248,15 @@ def table(instances: list[dict], results: dict, planners: list[str]) -> str:
             if not both:
                 row += ["-", "-"]
                 continue
-            ratio = statistics.median(got[mine][i]["time"] for i in both) / statistics.median(
-                got[fd][i]["time"] for i in both)
+
+            mine_cpu = [got[mine][i].get("cpu") or got[mine][i]["time"] for i in both]
+            fd_cpu = [got[fd][i].get("cpu") or got[fd][i]["time"] for i in both]
+            cpu_ratio = statistics.median(mine_cpu) / statistics.median(fd_cpu)
+            wall_ratio = statistics.median(got[mine][i]["time"] for i in both) / \
+                statistics.median(got[fd][i]["time"] for i in both)
             no_longer = sum(got[mine][i]["length"] <= got[fd][i]["length"] for i in both)
-            row += [f"{ratio:.2f} (n={len(both)})", f"{no_longer}/{len(both)}"]
+            row += [f"{cpu_ratio:.3f} ({wall_ratio:.3f}) n={len(both)}",
+                    f"{no_longer}/{len(both)}"]
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -256,6 +269,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=PLANNERS)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--time-limit", type=float, default=120.0)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="what --time-limit limits: wall seconds, or CPU seconds of the planner "
+                         "and its children (robust to a loaded machine)")
     ap.add_argument("--memory-limit", type=int, default=peers.DEFAULT_MEMORY_LIMIT_MB)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--work-dir", type=Path, default=None,
@@ -284,7 +300,8 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 results[key] = measure(planner, inst, args, problem)
                 r = results[key]
-                print(f"{key}: {r['status']} {r['time']:.2f}s len {r['length']} {r['detail']}",
+                print(f"{key}: {r['status']} cpu {r['cpu'] or 0:.2f}s wall {r['time']:.2f}s "
+                      f"len {r['length']} {r['detail']}",
                       file=sys.stderr)
                 if args.results:
                     _save(args.results, results)

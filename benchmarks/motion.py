@@ -1,7 +1,8 @@
 """Motion planning for grounded household plans: symplan (OMPL + FCL) against pybullet-planning.
 
     python benchmarks/motion.py [--scene 1] [--seed 0] [--queries 12] [--repeats 3]
-                                [--grounded 3] [--no-peer]
+                                [--time-limit 10] [--max-checks N] [--grounded 3]
+                                [--no-peer] [--per-query]
 
 One PyBullet world: scene N's kitchen with a normal placement of items and every kitchen door
 open (the clutter a manipulator meets). From it, deterministic queries:
@@ -15,9 +16,10 @@ checks, the checker built inside the timed region) and by pybullet-planning's RR
 (``plan_base_motion`` on a box the size of symplan's travel box, ``plan_joint_motion`` on the
 same Panda body with the obstacles within reach and the same self-collision pairs), side by
 side in this process. The table shows medians over queries of the per-query median time,
-successes, and the ratio peer / symplan on queries both solved. Then validity checks per second
-(random states) for both, and grounded trajectories per second: oracle plans of sampled tasks
-carried out by ``execute_grounded``.
+successes, and the ratio peer / symplan on queries both solved, in wall-clock and CPU time
+(the CPU time of the process is what a loaded machine distorts least). Then validity checks
+per second (random states) for both, and grounded trajectories per second: oracle plans of
+sampled tasks carried out by ``execute_grounded``.
 
 pybullet-planning keeps its PyBullet client id in a module constant (0), so the scene is built
 in this process's first PyBullet connection. Its planners print nothing useful; stdout is kept
@@ -32,6 +34,7 @@ import dataclasses
 import io
 import itertools
 import math
+import os
 import statistics
 import sys
 import time
@@ -113,9 +116,9 @@ def make_queries(geo, robot, kitchen, n: int, rng):
 def symplan_base(geo, robot, query, seed: int, config: MotionConfig):
     start, goal = query
     robot.set_base(*start)
-    t0 = time.perf_counter()
+    t0 = clock()
     result = MotionPlanner(config).plan_base(geo, robot, goal, np.random.default_rng(seed))
-    return time.perf_counter() - t0, isinstance(result, MotionPath), result.checks
+    return since(t0), isinstance(result, MotionPath), result.checks
 
 
 def symplan_arm(geo, robot, query, seed: int, config: MotionConfig):
@@ -123,10 +126,10 @@ def symplan_arm(geo, robot, query, seed: int, config: MotionConfig):
     robot.set_base(*base)
     robot.set_lift(lift)
     robot.set_arm("right", TUCK)
-    t0 = time.perf_counter()
+    t0 = clock()
     result = MotionPlanner(config).plan_arm(geo, robot, "right", goal,
                                             np.random.default_rng(seed))
-    return time.perf_counter() - t0, isinstance(result, MotionPath), result.checks
+    return since(t0), isinstance(result, MotionPath), result.checks
 
 
 # --------------------------------------------------------------------------------- peer
@@ -192,14 +195,17 @@ class Peer:
             return any(self.pp.pairwise_collision(self.proxy, b) for b in self.scene_bodies)
 
         np.random.seed(seed)
-        t0 = time.perf_counter()
+        # ``set_base_values`` keeps the body's height: put the proxy on the floor first (it
+        # waits 10 m below it between queries), as symplan's travel box stands.
+        c.resetBasePositionAndOrientation(self.proxy, [start[0], start[1], 0.0], [0, 0, 0, 1])
+        t0 = clock()
         with self._quiet():
             self.pp.set_base_values(self.proxy, start)
             path = None
             if not collision_fn(start) and not collision_fn(goal):
                 path = birrt(tuple(start), tuple(goal), distance_fn, sample_fn, extend_fn,
                              collision_fn, max_time=self.time_limit)
-        elapsed = time.perf_counter() - t0
+        elapsed = since(t0)
         c.resetBasePositionAndOrientation(self.proxy, [0, 0, -10], [0, 0, 0, 1])
         return elapsed, path is not None
 
@@ -213,13 +219,13 @@ class Peer:
         near = [b for b in self.scene_bodies if _aabb_near(self.geo.client, b, shoulder, REACH)]
         obstacles = near + [robot.body, robot.arms["left"].body]
         np.random.seed(seed)
-        t0 = time.perf_counter()
+        t0 = clock()
         with self._quiet():
             path = self.pp.plan_joint_motion(
                 self.arm_body, list(range(7)), list(goal), obstacles=obstacles,
                 self_collisions=True, disabled_collisions=self.disabled,
                 resolutions=[self.config.arm_step] * 7, max_time=self.time_limit)
-        return time.perf_counter() - t0, path is not None
+        return since(t0), path is not None
 
     def arm_collision_fn(self, query):
         base, lift, _goal = query
@@ -247,10 +253,21 @@ def _bounds(geo):
 
 # --------------------------------------------------------------------------------- runs
 
+def clock() -> tuple[float, float]:
+    return time.perf_counter(), time.process_time()
+
+
+def since(start: tuple[float, float]) -> tuple[float, float]:
+    """(wall, CPU) seconds since ``start``: CPU time is what a loaded machine distorts least."""
+    return time.perf_counter() - start[0], time.process_time() - start[1]
+
+
 def timed(fn, query, repeats: int):
+    """Median wall and CPU seconds over ``repeats`` seeds, and whether every seed solved it."""
     runs = [fn(query, seed) for seed in range(repeats)]
     ok = all(r[1] for r in runs)
-    return statistics.median(r[0] for r in runs), ok
+    return (statistics.median(r[0][0] for r in runs),
+            statistics.median(r[0][1] for r in runs)), ok
 
 
 def median_or_none(values):
@@ -274,47 +291,73 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--queries", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--time-limit", type=float, default=10.0, help="seconds per query")
+    ap.add_argument("--time-limit", type=float, default=10.0,
+                    help="seconds per query (pybullet-planning's limit; symplan's safety net)")
+    ap.add_argument("--max-checks", type=int, default=MotionConfig.max_checks,
+                    help="symplan's budget of checked states per query (0: time limit only)")
     ap.add_argument("--grounded", type=int, default=3, help="oracle plans to ground")
     ap.add_argument("--no-peer", action="store_true")
+    ap.add_argument("--per-query", action="store_true", help="also print each query's times")
     args = ap.parse_args(argv)
+    load_start = os.getloadavg()[0]
 
     world, state, geo, robot, kitchen = kitchen_scene(args.scene, args.seed)
+    import ompl.base  # noqa: F401  (imported here, not in the first timed query)
+    import ompl.geometric  # noqa: F401
+    import ompl.util  # noqa: F401
     rng = np.random.default_rng(args.seed)
     base_q, arm_q = make_queries(geo, robot, kitchen, args.queries, rng)
-    config = MotionConfig(time_limit=args.time_limit)
+    config = MotionConfig(time_limit=args.time_limit, max_checks=args.max_checks or None)
     peer = None if args.no_peer else Peer(geo, robot, config, args.time_limit)
 
-    rows = []
+    rows, detail = [], []
     for kind, queries, ours, theirs in (
             ("base (SE(2))", base_q, lambda q, s: symplan_base(geo, robot, q, s, config),
              peer.base if peer else None),
             ("arm (7-DoF)", arm_q, lambda q, s: symplan_arm(geo, robot, q, s, config),
              peer.arm if peer else None)):
         mine, peer_t, both_ratio, mine_ok, peer_ok = [], [], [], 0, 0
-        for q in queries:
-            t, ok = timed(ours, q, args.repeats)
+        mine_cpu, peer_cpu, cpu_ratio = [], [], []
+        for number, q in enumerate(queries):
+            (t, cpu), ok = timed(ours, q, args.repeats)
+            pt = pcpu = pok = None
             mine_ok += ok
             if ok:
                 mine.append(t)
+                mine_cpu.append(cpu)
             if theirs is not None:
-                pt, pok = timed(theirs, q, args.repeats)
+                (pt, pcpu), pok = timed(theirs, q, args.repeats)
                 peer_ok += pok
                 if pok:
                     peer_t.append(pt)
+                    peer_cpu.append(pcpu)
                 if ok and pok:
                     both_ratio.append(pt / t)
-        rows.append((kind, len(queries), mine_ok, median_or_none(mine), peer_ok,
-                     median_or_none(peer_t), median_or_none(both_ratio)))
+                    cpu_ratio.append(pcpu / cpu)
+            detail.append((kind, number, t, cpu, ok, pt, pcpu, pok))
+        rows.append((kind, len(queries), mine_ok, median_or_none(mine), median_or_none(mine_cpu),
+                     peer_ok, median_or_none(peer_t), median_or_none(peer_cpu),
+                     median_or_none(both_ratio), median_or_none(cpu_ratio), len(both_ratio)))
 
+    budget = f"{config.max_checks} checked states" if config.max_checks else "no check budget"
+    load = f"{load_start:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
     print(f"## Motion planning, scene {args.scene} kitchen (seed {args.seed}), "
-          f"{args.repeats} repeats per query, time limit {args.time_limit:g} s\n")
-    print("| query | n | symplan solved | symplan median ms | pybullet-planning solved | "
-          "pybullet-planning median ms | ratio (median of per-query peer/symplan) |")
+          f"{args.repeats} repeats per query, time limit {args.time_limit:g} s, symplan "
+          f"{budget}; load average {load}\n")
+    print("| query | n | symplan solved | symplan median ms (CPU) | pybullet-planning solved | "
+          "pybullet-planning median ms (CPU) | ratio, wall (CPU), on queries both solved |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
-    for kind, n, ok, med, pok, pmed, ratio in rows:
-        print(f"| {kind} | {n} | {ok} | {fmt_ms(med)} | {pok if peer else '-'} | "
-              f"{fmt_ms(pmed)} | {'-' if ratio is None else f'{ratio:.1f}x'} |")
+    for kind, n, ok, med, cpu, pok, pmed, pcpu, ratio, cratio, both in rows:
+        shown = "-" if ratio is None else f"{ratio:.1f}x ({cratio:.1f}x), {both} queries"
+        print(f"| {kind} | {n} | {ok} | {fmt_ms(med)} ({fmt_ms(cpu)}) | "
+              f"{pok if peer else '-'} | {fmt_ms(pmed)} ({fmt_ms(pcpu)}) | {shown} |")
+
+    if args.per_query:
+        print("\n| query | symplan ms (CPU) | solved | pybullet-planning ms (CPU) | solved |")
+        print("| --- | --- | --- | --- | --- |")
+        for kind, k, t, cpu, ok, pt, pcpu, pok in detail:
+            print(f"| {kind} #{k} | {fmt_ms(t)} ({fmt_ms(cpu)}) | {ok} | {fmt_ms(pt)} "
+                  f"({fmt_ms(pcpu)}) | {pok} |")
 
     # Validity checks per second on random states.
     lo, hi = _bounds(geo)

@@ -32,33 +32,49 @@ import pyarrow.parquet as pq
 import torch
 from torch.utils.data import IterableDataset, get_worker_info
 
-from learned.features import Batch, Featurizer, StepInput, Vocab, collate, step_from_view
+from learned.features import (
+    Batch,
+    FeatureConfig,
+    Featurizer,
+    StepInput,
+    Vocab,
+    collate,
+    step_from_view,
+)
 from learned.templates import class_of, parse_action, parse_goal
 from symplan.errors import InputError
 
 STEP_COLUMNS = ("goal", "history", "obs_nodes", "obs_edges", "agent_position", "action_verb",
                 "action_objects", "valid")
 REQUIRED = ("goal", "obs_nodes", "action_verb", "action_objects")
+EPISODE_COLUMNS = ("episode_id", "step")  # read only when batching by episode
 
 
 # -- reading one row ---------------------------------------------------------------------------
-def row_to_step(row: dict, history_window: int | None = None) -> StepInput:
+def row_to_step(row: dict, history_window: int | None = None,
+                features: FeatureConfig | None = None) -> StepInput:
     """One ``steps`` row (as ``Table.to_pylist`` gives it) -> the policy's view of that step.
 
-    Only the last ``history_window`` actions of the history are parsed (all when None). A step
-    the simulator refused (``valid`` false) keeps its place in the stream but carries no label:
-    imitating the expert's rare mistakes would teach nothing.
+    Only the actions the step can read are parsed: those ``features`` keeps in view, else the
+    last ``history_window`` (all when both are None). A step the simulator refused (``valid``
+    false) keeps its place in the stream but carries no label: imitating the expert's rare
+    mistakes would teach nothing.
     """
     valid = row.get("valid", True) is not False
     history = row.get("history") or ()
-    if history_window is not None:
+    offset = 0
+    if features is not None:
+        offset = features.history_start(len(history))
+        history = history[offset:]
+    elif history_window is not None:
         history = history[-history_window:] if history_window > 0 else ()
     return step_from_view(
         row["goal"], row["obs_nodes"], row.get("obs_edges") or (),
         (parse_action(a) for a in history),
         agent_position=row.get("agent_position"),
         action_verb=row["action_verb"] if valid else None,
-        action_objects=row.get("action_objects") or () if valid else ())
+        action_objects=row.get("action_objects") or () if valid else (),
+        history_offset=offset)
 
 
 # -- the shards --------------------------------------------------------------------------------
@@ -152,7 +168,7 @@ class ParquetSteps(IterableDataset):
 
     def __init__(self, root: str | Path, featurizer: Featurizer, batch_size: int, seed: int,
                  window_rows: int = 16384, bucket_batches: int = 16,
-                 extra_columns: Sequence[str] = ()) -> None:
+                 extra_columns: Sequence[str] = (), episode_chunk: int = 0) -> None:
         super().__init__()
         if batch_size < 1:
             raise ValueError("batch_size must be positive")
@@ -168,7 +184,9 @@ class ParquetSteps(IterableDataset):
         self.epoch = 0
         self.start_batch = 0
         self.rows = sum(g.rows for g in self.groups)
-        self.columns = (*STEP_COLUMNS, *extra_columns)
+        self.episode_chunk = episode_chunk
+        extra = (*extra_columns, *(EPISODE_COLUMNS if episode_chunk > 0 else ()))
+        self.columns = (*STEP_COLUMNS, *extra)
 
     def set_position(self, epoch: int, start_batch: int = 0) -> None:
         """Where the next iteration starts (each DataLoader iteration copies this)."""
@@ -234,7 +252,13 @@ class ParquetSteps(IterableDataset):
         ``bucket_batches`` batches the shuffled rows are sorted by a length estimate read from
         the columns (goal predicates, history actions, nodes) and the batches' order is then
         shuffled again: the batch count and the determinism are unchanged.
+
+        With ``episode_chunk`` > 0 the shuffled unit is a run of that many consecutive steps of
+        one episode (steps ``k*C .. k*C+C-1``) rather than a step, so a batch holds a few such
+        runs whose goal and history a causal LM computes once (``learned/packing.py``).
         """
+        if self.episode_chunk > 0:
+            return self._chunk_batches(table, rng)
         perm = rng.permutation(table.num_rows)
         size = self.batch_size
         if self.bucket_batches > 1:
@@ -247,6 +271,34 @@ class ParquetSteps(IterableDataset):
         order = rng.permutation(len(batches))
         return [batches[i] for i in order]
 
+    def _chunk_batches(self, table: pa.Table, rng: np.random.Generator) -> list[np.ndarray]:
+        missing = [c for c in EPISODE_COLUMNS if c not in table.column_names]
+        if missing:
+            raise InputError(f"batching by episode needs the columns {missing} (docs/dataset.md)")
+        episode = pc.dictionary_encode(table.column("episode_id")).combine_chunks()
+        episode = episode.indices.to_numpy(zero_copy_only=False).astype(np.int64)
+        step = table.column("step").to_numpy(zero_copy_only=False).astype(np.int64)
+        chunk = step // self.episode_chunk
+        order = np.lexsort((step, chunk, episode))  # rows by (episode, chunk, step)
+        keys = np.stack([episode[order], chunk[order]], 1)
+        cut = np.flatnonzero(np.any(keys[1:] != keys[:-1], axis=1)) + 1
+        runs = np.split(order, cut)
+        if self.bucket_batches > 1:  # similar lengths together, as for steps
+            length = self._length_estimate(table)
+            per_run = np.array([length[r].mean() for r in runs])
+            shuffled = rng.permutation(len(runs))
+            bucket = max(1, self.batch_size * self.bucket_batches // self.episode_chunk)
+            shuffled = np.concatenate([p[np.argsort(per_run[p], kind="stable")]
+                                       for p in (shuffled[i:i + bucket]
+                                                 for i in range(0, len(shuffled), bucket))])
+        else:
+            shuffled = rng.permutation(len(runs))
+        flat = np.concatenate([runs[i] for i in shuffled])
+        size = self.batch_size
+        batches = [flat[i:i + size] for i in range(0, len(flat), size)]
+        batch_order = rng.permutation(len(batches))
+        return [batches[i] for i in batch_order]
+
     def _length_estimate(self, table: pa.Table) -> np.ndarray:
         features = self.featurizer.config
         goal = pc.add(pc.count_substring(table.column("goal"), ";"), 1).to_numpy(
@@ -256,7 +308,7 @@ class ParquetSteps(IterableDataset):
         if features.use_history and "history" in table.column_names:
             history = pc.list_value_length(table.column("history")).to_numpy(
                 zero_copy_only=False)
-            estimate += np.minimum(history, features.history_window) * 6
+            estimate += np.minimum(history, max(0, features.history_window)) * 6
         return estimate
 
     def iter_batches(self, epoch: int, start_batch: int = 0, worker: int = 0,
@@ -264,10 +316,10 @@ class ParquetSteps(IterableDataset):
         """Those batches encoded and padded."""
         vocab = self.featurizer.vocab
         features = self.featurizer.config
-        window = features.history_window if features.use_history else 0
+        pack = self.episode_chunk > 0
         for rows in self.iter_rows(epoch, start_batch, worker, workers):
-            encoded = [self.featurizer.encode(row_to_step(r, window)) for r in rows]
-            yield collate(encoded, len(vocab.states), vocab.max_arity)
+            encoded = [self.featurizer.encode(row_to_step(r, features=features)) for r in rows]
+            yield collate(encoded, len(vocab.states), vocab.max_arity, pack=pack)
 
     def __iter__(self) -> Iterator[Batch]:
         info = get_worker_info()

@@ -84,7 +84,7 @@ class InputEncoder(nn.Module):
         # A buffer, so it is saved with the weights and moves with the model.
         self.register_buffer("permutation", perm)
 
-    def _lookup(self, segment: str, ids: torch.Tensor, token_table: nn.Embedding) -> torch.Tensor:
+    def lookup(self, segment: str, ids: torch.Tensor, token_table: nn.Embedding) -> torch.Tensor:
         if self.permutation is not None:
             ids = self.permutation[ids]
         table = self.learned[segment] if segment in self.learned else token_table
@@ -92,11 +92,13 @@ class InputEncoder(nn.Module):
 
     def forward(self, batch: Batch, token_table: nn.Embedding
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        goal = self._lookup("goal", batch.goal_ids, token_table)
-        history = self._lookup("history", batch.history_ids, token_table)
-        names = self._lookup("observation", batch.name_ids, token_table)
-        nodes = self.nodes(names, batch.name_mask, batch.states, batch.positions)
-        return goal, history, nodes
+        goal = self.lookup("goal", batch.goal_ids, token_table)
+        history = self.lookup("history", batch.history_ids, token_table)
+        return goal, history, self.encode_nodes(batch, token_table)
+
+    def encode_nodes(self, batch: Batch, token_table: nn.Embedding) -> torch.Tensor:
+        names = self.lookup("observation", batch.name_ids, token_table)
+        return self.nodes(names, batch.name_mask, batch.states, batch.positions)
 
 
 def pack_segments(segments: list[torch.Tensor], masks: list[torch.Tensor]

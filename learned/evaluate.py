@@ -123,9 +123,13 @@ class _Live:
 
 def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episodes: int,
             seeds: Sequence[int], limit: int = ACTION_LIMIT, parallel: int = 64,
-            progress: Progress | None = None, oracle_cache: OracleCache | None = None
-            ) -> list[EpisodeOutcome]:
-    """Run ``episodes`` episodes per seed of ``split``; outcomes in (seed, episode) order."""
+            progress: Progress | None = None, oracle_cache: OracleCache | None = None,
+            use_cache: bool = True) -> list[EpisodeOutcome]:
+    """Run ``episodes`` episodes per seed of ``split``; outcomes in (seed, episode) order.
+
+    ``use_cache``: let the policy reuse each episode's earlier work (``Policy.new_cache``; the
+    decisions are the same up to float rounding); False runs every step from scratch.
+    """
     policy.eval()
     featurizer = Featurizer(TextEncoder(tokenizer), policy.vocab, policy.features)
     vocab = policy.vocab
@@ -135,6 +139,9 @@ def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episode
     n_total = len(todo)
     generator = torch.Generator().manual_seed(zlib.crc32(split.encode()) + 7919 * len(seeds))
     envs = [make_env(split) for _ in range(min(parallel, len(todo)))]
+    slot = {id(env): i for i, env in enumerate(envs)}
+    # A causal LID policy keeps each env's goal and history outputs between steps.
+    prefixes = policy.new_cache() if use_cache else None
     done: list[EpisodeOutcome] = []
 
     def start(env) -> _Live:
@@ -164,7 +171,11 @@ def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episode
         batch = collate(steps, len(vocab.states), vocab.max_arity)
         resample = torch.tensor([x.last_failed for x in live])
         with torch.no_grad():
-            decision = policy.act(batch, resample, generator)
+            if prefixes is not None:
+                decision = policy.act(batch, resample, generator, cache=prefixes,
+                                      keys=[slot[id(x.env)] for x in live])
+            else:
+                decision = policy.act(batch, resample, generator)
         still: list[_Live] = []
         for i, item in enumerate(live):
             v = int(decision.verb[i])
@@ -213,7 +224,7 @@ def policy_dir(run: str | Path) -> Path:
 def evaluate_run(run: str | Path, split: str, episodes: int, seeds: int,
                  make_env: EnvFactory | None = None, limit: int = ACTION_LIMIT,
                  parallel: int = 64, progress: Progress | None = None,
-                 oracle_cache: str | Path | None = None) -> EvalResult:
+                 oracle_cache: str | Path | None = None, use_cache: bool = True) -> EvalResult:
     """Evaluate RUN's policy on one split and write ``RUN/eval/<split>/`` and the summary files.
 
     Writes ``episodes.jsonl`` and ``summary.json`` for the split, then regenerates
@@ -233,7 +244,7 @@ def evaluate_run(run: str | Path, split: str, episodes: int, seeds: int,
     started = time.perf_counter()
     try:
         outcomes = rollout(policy, tokenizer, factory, split, episodes, list(range(seeds)),
-                           limit, parallel, progress, cache)
+                           limit, parallel, progress, cache, use_cache=use_cache)
     finally:
         cache.save()
     rate = len(outcomes) / max(1e-9, time.perf_counter() - started)

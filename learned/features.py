@@ -19,7 +19,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
-from learned.templates import PastAction, goal_text, history_text
+from learned.packing import PackedLayout, pack_layout
+from learned.templates import PastAction, action_sentence, goal_text, history_text
 from symplan.errors import InputError
 
 IGNORE = -100  # target value that the losses skip (F.cross_entropy's ignore_index)
@@ -50,6 +51,7 @@ class StepInput:
     near: frozenset[str] = frozenset()
     action_verb: str | None = None  # the expert's action, for training
     action_objects: tuple[str, ...] = ()
+    history_offset: int = 0  # earlier actions left out of ``history`` (already out of view)
 
 
 @dataclass
@@ -89,9 +91,50 @@ class FeatureConfig:
     max_nodes: int = 64  # the nodes farthest from the agent are dropped first
     max_name_tokens: int = 6
     use_history: bool = True
+    # "sliding": the last ``history_window`` actions, one sentence ("A, B, C."), as LID reads it.
+    # "blocks": every action since the start of the previous block of ``history_window // 2``
+    # actions (between half the window and one less than the window once that many are done),
+    # one sentence per action ("A. B. C."). Consecutive steps inside a block then read
+    # histories that are token prefixes of one another, which is what lets a causal LM compute
+    # a block's goal and history once for all its steps (``learned/packing.py``).
+    history_mode: str = "sliding"
+
+    def __post_init__(self) -> None:
+        if self.history_mode not in HISTORY_MODES:
+            raise InputError(f"unknown history mode {self.history_mode!r}; expected one of "
+                             f"{', '.join(HISTORY_MODES)}", "--history-mode")
+
+    @property
+    def history_block(self) -> int:
+        return max(1, self.history_window // 2)
+
+    def history_start(self, done: int) -> int:
+        """Index of the oldest of ``done`` past actions that a step reads."""
+        if not self.use_history or self.history_window <= 0:
+            return done
+        if self.history_mode == "blocks":
+            block = self.history_block
+            return max(0, (done // block - 1) * block)
+        return max(0, done - self.history_window)
+
+    def history_text(self, actions: Sequence[PastAction], offset: int = 0) -> str:
+        """The text of the actions a step reads, given the ``actions`` done so far after the
+        first ``offset`` (which a caller may leave out once they are out of view)."""
+        visible = actions[max(0, self.history_start(offset + len(actions)) - offset):]
+        if self.history_mode == "blocks":
+            return " ".join(action_sentence(a) + "." for a in visible)
+        return history_text(visible)
 
     def to_json(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> FeatureConfig:
+        """Tolerates files written before a field existed (its default is the old behaviour)."""
+        return cls(**data)
+
+
+HISTORY_MODES = ("sliding", "blocks")
 
 
 class TextEncoder:
@@ -175,7 +218,7 @@ class Featurizer:
         goal_ids = self.text.encode(self._goal(step.goal))[: cfg.max_goal_tokens]
         history_ids: list[int] = []
         if cfg.use_history and step.history:
-            history_ids = self.text.encode(history_text(step.history, cfg.history_window))
+            history_ids = self.text.encode(cfg.history_text(step.history, step.history_offset))
             history_ids = history_ids[-cfg.max_history_tokens:]
         nodes = self._select_nodes(step)
         states = np.zeros((len(nodes), len(self.vocab.states)), dtype=np.float32)
@@ -233,6 +276,7 @@ class Batch:
     objects: torch.Tensor  # [B, max_arity] long targets (IGNORE if none)
     node_ids: list[list[str]] = field(default_factory=list)
     target_missing: int = 0  # steps whose expert action names a node that is not visible
+    layout: PackedLayout | None = None  # steps sharing goal and history (``collate(pack=True)``)
 
     @property
     def size(self) -> int:
@@ -254,8 +298,13 @@ def _pad_1d(rows: Sequence[Sequence[int]], pad: int = 0) -> tuple[np.ndarray, np
     return ids, mask
 
 
-def collate(steps: Sequence[EncodedStep], n_states: int, max_arity: int) -> Batch:
-    """Pad a list of encoded steps; every batch has at least one node slot."""
+def collate(steps: Sequence[EncodedStep], n_states: int, max_arity: int,
+            pack: bool = False) -> Batch:
+    """Pad a list of encoded steps; every batch has at least one node slot.
+
+    ``pack``: also record which consecutive steps share their goal and history prefix, so a
+    causal backbone computes that prefix once (``learned/packing.py``); the tensors are the same.
+    """
     b = len(steps)
     goal_ids, goal_mask = _pad_1d([s.goal_ids for s in steps])
     history_ids, history_mask = _pad_1d([s.history_ids for s in steps])
@@ -287,7 +336,9 @@ def collate(steps: Sequence[EncodedStep], n_states: int, max_arity: int) -> Batc
         states=torch.from_numpy(states), positions=torch.from_numpy(positions),
         node_mask=torch.from_numpy(node_mask), verb=torch.from_numpy(verb),
         objects=torch.from_numpy(objects), node_ids=[s.node_ids for s in steps],
-        target_missing=sum(s.target_missing for s in steps))
+        target_missing=sum(s.target_missing for s in steps),
+        layout=pack_layout([s.goal_ids for s in steps], [s.history_ids for s in steps])
+        if pack else None)
 
 
 AGENT_CATEGORY = "agent"
@@ -297,8 +348,8 @@ HOLD_RELATIONS = ("HOLDS_RH", "HOLDS_LH")
 
 def step_from_view(goal: str, nodes: Sequence[dict], edges: Sequence[dict],
                    history: Iterable[PastAction], agent_position: Sequence[float] | None = None,
-                   action_verb: str | None = None, action_objects: Sequence[str] = ()
-                   ) -> StepInput:
+                   action_verb: str | None = None, action_objects: Sequence[str] = (),
+                   history_offset: int = 0) -> StepInput:
     """The documented observation dicts (``Observation.to_dict()``, the ``obs_nodes`` and
     ``obs_edges`` columns) -> the policy's view.
 
@@ -326,7 +377,8 @@ def step_from_view(goal: str, nodes: Sequence[dict], edges: Sequence[dict],
             near.add(other)
     return StepInput(goal=goal, history=tuple(history), nodes=tuple(kept),
                      agent_position=agent_position, held=frozenset(held), near=frozenset(near),
-                     action_verb=action_verb, action_objects=tuple(action_objects))
+                     action_verb=action_verb, action_objects=tuple(action_objects),
+                     history_offset=history_offset)
 
 
 def describe(step: StepInput) -> str:

@@ -27,6 +27,7 @@ from torch import nn
 from learned.backbones import build_backbone, parse_backbone
 from learned.encoders import InputEncoder, gather_positions, masked_mean, pack_segments
 from learned.features import Batch, FeatureConfig, Vocab
+from learned.packing import PrefixCache, is_causal, packed_forward
 from learned.policy import Policy
 from symplan.errors import InputError
 
@@ -92,6 +93,11 @@ class LIDPolicy(Policy):
 
     def encode(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         goal, history, nodes = self.encoder(batch, self.backbone.get_input_embeddings())
+        if batch.layout is not None and is_causal(self.backbone):
+            # Steps sharing goal and history compute that prefix once: the same numbers.
+            hist = (history, batch.history_mask) if self.features.use_history else (None, None)
+            return packed_forward(self.backbone, goal, batch.goal_mask, *hist, nodes,
+                                  batch.node_mask, batch.layout)
         segments = [goal, nodes]
         masks = [batch.goal_mask, batch.node_mask]
         if self.features.use_history:
@@ -101,3 +107,28 @@ class LIDPolicy(Policy):
         hidden = self.backbone(inputs_embeds=inputs, attention_mask=mask.long()).last_hidden_state
         context = masked_mean(hidden, mask, dim=1)
         return context, gather_positions(hidden, positions[-1])
+
+    def new_cache(self) -> PrefixCache | None:
+        return PrefixCache() if is_causal(self.backbone) else None
+
+    def encode_cached(self, batch: Batch, cache: PrefixCache, keys: list
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``encode`` with each row's goal and history outputs kept in ``cache`` under its key
+        (one per live episode), so a step computes only what changed since the last one."""
+        table = self.backbone.get_input_embeddings()
+
+        def embed(segment: str, ids: list[int]) -> torch.Tensor:
+            return self.encoder.lookup(segment, torch.tensor(ids, device=table.weight.device),
+                                       table)
+
+        goal_len = batch.goal_mask.sum(1).tolist()
+        goals = [row[:n] for row, n in zip(batch.goal_ids.tolist(), goal_len, strict=True)]
+        if self.features.use_history:
+            hist_len = batch.history_mask.sum(1).tolist()
+            histories = [row[:n] for row, n in zip(batch.history_ids.tolist(), hist_len,
+                                                   strict=True)]
+        else:
+            histories = [[] for _ in goals]
+        entries = cache.prefixes(self.backbone, keys, goals, histories, embed)
+        nodes = self.encoder.encode_nodes(batch, table)
+        return cache.step(self.backbone, entries, nodes, batch.node_mask)

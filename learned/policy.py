@@ -83,11 +83,27 @@ class Policy(nn.Module):
     def loss(self, batch: Batch) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         return action_loss(self(batch), batch.verb, batch.objects)
 
+    def new_cache(self) -> Any:
+        """A cache of per-episode work for ``act(cache=...)``, or None if the family has none."""
+        return None
+
+    def encode_cached(self, batch: Batch, cache: Any, keys: list
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+        raise NotImplementedError
+
     @torch.no_grad()
     def act(self, batch: Batch, sample: torch.Tensor | None = None,
-            generator: torch.Generator | None = None) -> Decision:
-        """Greedy actions; rows where ``sample`` is True are drawn from the policy instead."""
-        context, nodes = self.encode(batch)
+            generator: torch.Generator | None = None, cache: Any = None,
+            keys: list | None = None) -> Decision:
+        """Greedy actions; rows where ``sample`` is True are drawn from the policy instead.
+
+        ``cache`` (from ``new_cache``) with one key per row (per live episode) lets a family
+        reuse what it computed for that episode's earlier steps; the decision is the same.
+        """
+        if cache is not None:
+            context, nodes = self.encode_cached(batch, cache, keys)
+        else:
+            context, nodes = self.encode(batch)
         return self.heads.decode(context, nodes, batch.node_mask, sample, generator)
 
 
@@ -165,7 +181,7 @@ def load_policy(directory: str | Path) -> tuple[Policy, Any]:
     cls = family_class(meta["family"])
     config = config_from_json(cls.config_class, meta["config"])
     vocab = Vocab.from_json(meta["vocab"])
-    features = FeatureConfig(**meta["features"])
+    features = FeatureConfig.from_json(meta["features"])
     policy = cls.build_for_loading(config, vocab, features, directory)
     load_model(policy, str(directory / "model.safetensors"))
     tokenizer = AutoTokenizer.from_pretrained(str(directory / "tokenizer"))

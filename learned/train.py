@@ -64,6 +64,11 @@ class TrainConfig:
     val_batches: int = 20
     workers: int = 0
     window_rows: int = 16384
+    # > 0: batches are runs of this many consecutive steps of an episode instead of shuffled
+    # steps, so a causal LM computes each run's goal and history once (``learned/packing.py``;
+    # the numbers are those of the per-step forward). Best with ``history_mode="blocks"`` and
+    # the run as long as its block (history_window // 2). 0: shuffled steps.
+    episode_chunk: int = 0
     tensorboard: bool = True
     features: FeatureConfig = field(default_factory=FeatureConfig)
     policy_settings: dict = field(default_factory=dict)
@@ -76,7 +81,7 @@ class TrainConfig:
     @classmethod
     def from_json(cls, data: dict) -> TrainConfig:
         data = dict(data)
-        data["features"] = FeatureConfig(**data.get("features", {}))
+        data["features"] = FeatureConfig.from_json(data.get("features", {}))
         return cls(**data)
 
 
@@ -178,7 +183,13 @@ class RunLog:
 
 
 def _check_resume(run: Path, config: TrainConfig) -> None:
+    # Through the dataclass, so that settings added since the run was started count as their
+    # defaults (the behaviour the run had).
     saved = json.loads((run / "train.json").read_text())
+    try:
+        saved = TrainConfig.from_json(saved).to_json()
+    except (TypeError, InputError):
+        pass  # settings this version does not know: compared as written, so they differ
     current = config.to_json()
     differ = sorted(k for k in current if k not in RESUME_MAY_CHANGE
                     and saved.get(k) != current.get(k))
@@ -246,6 +257,8 @@ def train(config: TrainConfig, resume: bool = False, progress: Progress | None =
     """
     if config.max_steps < 1 or config.batch_size < 1:
         raise InputError("max_steps and batch_size must be positive")
+    if config.episode_chunk < 0:
+        raise InputError("episode_chunk must be 0 (shuffled steps) or positive", "--episode-chunk")
     torch.use_deterministic_algorithms(True, warn_only=True)
     policy, tokenizer, resumed = prepare_run(config, resume)
     run = Path(config.out)
@@ -279,11 +292,11 @@ def train(config: TrainConfig, resume: bool = False, progress: Progress | None =
     first_step = step
     featurizer = Featurizer(TextEncoder(tokenizer), policy.vocab, policy.features)
     dataset = ParquetSteps(config.data, featurizer, config.batch_size, config.seed,
-                           config.window_rows)
+                           config.window_rows, episode_chunk=config.episode_chunk)
     val_set = None
     if config.val_data:
         val_set = ParquetSteps(config.val_data, featurizer, config.batch_size, config.seed,
-                               config.window_rows)
+                               config.window_rows, episode_chunk=config.episode_chunk)
     log = RunLog(run, step if resumed else None, config.tensorboard)
 
     def checkpoint() -> None:

@@ -15,7 +15,8 @@ from symplan.errors import ExitCode, SymplanError
 
 # Subcommand modules, in the order `symplan --help` lists them. Each imports its heavy parts
 # (geometry, torch) only when it runs, so listing them all costs little.
-COMMANDS = ("solve", "validate", "export", "collect_expert", "render", "train", "evaluate")
+COMMANDS = ("solve", "validate", "export", "collect_expert", "render", "train", "evaluate",
+            "reproduce_lid")
 
 
 def build_parser() -> argparse.ArgumentParser:

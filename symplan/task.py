@@ -53,6 +53,20 @@ class Operator:
         object.__setattr__(self, "add_mask", mask_of(self.add))
         object.__setattr__(self, "del_mask", mask_of(self.delete) & ~mask_of(self.add))
 
+    def renumbered(self, new: dict[int, int]) -> Operator:
+        """This operator with each fact ``f`` renamed ``new[f]``: what cutting a task down to
+        some of its facts needs, built without the dataclass constructor (a cut makes
+        thousands of these and the generic ``__init__`` costs several times more)."""
+        get = new.__getitem__
+        pre, neg = tuple(map(get, self.pre)), tuple(map(get, self.neg_pre))
+        add, delete = tuple(map(get, self.add)), tuple(map(get, self.delete))
+        add_mask = mask_of(add)
+        op = object.__new__(Operator)
+        op.__dict__.update(name=self.name, pre=pre, neg_pre=neg, add=add, delete=delete,
+                           cost=self.cost, pre_mask=mask_of(pre), neg_mask=mask_of(neg),
+                           add_mask=add_mask, del_mask=mask_of(delete) & ~add_mask)
+        return op
+
     def applicable(self, state: int) -> bool:
         return state & self.pre_mask == self.pre_mask and not state & self.neg_mask
 

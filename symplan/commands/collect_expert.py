@@ -12,7 +12,7 @@ EXIT_CODES_HELP = """exit codes:
   0    every episode collected (the summary is printed)
   30   internal error (a worker failed; completed shards are kept, rerun with --resume)
   31   bad settings, or --out holds something else / a collection with other settings
-  36   usage error
+  36   usage error, or --ground without the geometry extra
   130  interrupted (Ctrl-C): completed shards are kept, rerun the same command with --resume
 """
 
@@ -48,6 +48,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="goal units the expert plans for at a time; 0 plans for the whole goal")
     p.add_argument("--world-model", default="likely", choices=("likely", "sample"),
                    help="plan in the belief's most likely world or in a sampled one")
+    p.add_argument("--ground", action="store_true",
+                   help="carry every action out with the robot in the PyBullet scene, replan "
+                   "after geometric failures, and add the grounded columns (base path, arm "
+                   "trajectory, object and robot poses; docs/dataset.md)")
+    p.add_argument("--render", default=None, metavar="SIZE",
+                   help="with --ground: add egocentric RGB and depth frames of SIZE pixels "
+                   "(128, or WIDTHxHEIGHT like 128x96) as PNG bytes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
 
@@ -74,8 +81,19 @@ def run(args: argparse.Namespace) -> int:
     expert = ExpertConfig(planner=args.planner, max_steps=max_steps,
                           units_per_plan=args.units_per_plan or None,
                           world_model=args.world_model)
+    render = parse_render_size(args.render) if args.render is not None else None
+    if render is not None and not args.ground:
+        raise InputError("--render needs --ground", file="<command line>")
+    if args.ground:
+        try:
+            import symplan.geometry.grounded_expert  # noqa: F401
+        except ModuleNotFoundError as err:
+            print(f"symplan: error: --ground needs the geometry extra "
+                  f"(pip install 'symplan[geometry]'): {err}", file=sys.stderr)
+            return int(ExitCode.USAGE_ERROR)
     config = CollectConfig(split=args.split, episodes=args.episodes, seed=args.seed,
-                           shard_size=shard_size, expert=expert)
+                           shard_size=shard_size, expert=expert, ground=args.ground,
+                           render=render)
     executor = make_executor(args.workers, args.ray)
     bar = None
     if not args.no_progress:
@@ -111,3 +129,17 @@ def run(args: argparse.Namespace) -> int:
           f"{summary.trajectories_per_second:.2f}  steps/s: {summary.steps_per_second:.1f}")
     print(f"output: {args.out}")
     return int(ExitCode.SOLVED)
+
+
+def parse_render_size(text: str) -> tuple[int, int]:
+    """``128`` -> (128, 128); ``128x96`` -> (128, 96) (width x height)."""
+    try:
+        parts = [int(v) for v in text.lower().split("x")]
+    except ValueError:
+        parts = []
+    if len(parts) == 1:
+        parts = parts * 2
+    if len(parts) != 2 or not all(8 <= v <= 2048 for v in parts):
+        raise InputError(f"--render expects SIZE or WIDTHxHEIGHT between 8 and 2048, got "
+                         f"'{text}'", file="<command line>")
+    return parts[0], parts[1]

@@ -20,7 +20,17 @@ EXIT_CODES_HELP = """exit codes:
   30  internal error
   31  input error in a PDDL, task or scene file (file:line:column: what was expected)
   34  unsupported PDDL feature
-  36  usage error or missing file
+  36  usage error or missing file, or --ground without the geometry extra
+
+with --ground (household only): the plan is carried out by the robot in the PyBullet scene,
+one line per action ("ok", or "FAILED" with the failure kind and reason), then the plan
+actually carried out. After a geometric failure the action is retried once with fresh samples
+or excluded, and the planner replans around it (another item, hand, destination or route;
+put the item down and grasp it anew; clear a full shelf). Exit codes with --ground:
+  0   the goal holds in the scene (--plan-file gets the actions actually carried out)
+  1   the goal was not reached: the replanning could not get around the geometry
+  11  the task has no symbolic plan (as without --ground)
+  31  the scene cannot be built solid (an item fits nowhere)
 """
 
 STATUS_EXIT = {
@@ -55,6 +65,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print plan and statistics as JSON")
     p.add_argument("--scene", default=None, help="household: scene index or file")
     p.add_argument("--seed", type=int, default=0, help="household: placement seed")
+    p.add_argument("--ground", action="store_true",
+                   help="household: carry the plan out with the robot in the PyBullet scene, "
+                   "replanning after geometric failures (needs the geometry extra)")
+    p.add_argument("--motion-seed", type=int, default=0,
+                   help="--ground: seed of the geometric sampling (IK, motions, spots)")
+    p.add_argument("--max-replans", type=int, default=10,
+                   help="--ground: replans after geometric failures before giving up (10)")
+    p.add_argument("--gui", action="store_true", help="--ground: show the PyBullet GUI")
     p.set_defaults(run=run)
 
 
@@ -93,6 +111,8 @@ def _solve_household(args: argparse.Namespace) -> SearchResult:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.ground:
+        return _run_grounded(args)
     if args.domain == "household":
         result = _solve_household(args)
     else:
@@ -110,3 +130,84 @@ def run(args: argparse.Namespace) -> int:
     if result.relaxed_proof:
         return int(ExitCode.UNSOLVABLE_RELAXED)
     return int(STATUS_EXIT[result.status])
+
+
+# ------------------------------------------------------------------------------ --ground
+
+
+def _run_grounded(args: argparse.Namespace) -> int:
+    """Plan, then carry the plan out in the scene; the geometry is imported only here."""
+    from symplan.errors import UsageError
+
+    if args.domain != "household":
+        raise UsageError("--ground needs the household domain", file="<command line>")
+    if args.max_replans < 0:
+        raise UsageError("--max-replans must be at least 0", file="<command line>")
+    try:
+        from symplan.geometry.executor import GroundedExecutor
+        from symplan.geometry.grounded_expert import solve_grounded
+    except ModuleNotFoundError as err:
+        print(f"symplan: error: --ground needs the geometry extra "
+              f"(pip install 'symplan[geometry]'): {err}", file=sys.stderr)
+        return int(ExitCode.USAGE_ERROR)
+    from symplan.planners import get_planner
+    from symplan.world.solve import household_problem, replay_plan, resolve_task
+
+    task = resolve_task(args.task, args.scene, args.seed)
+    problem, world, state, goal = household_problem(task, prune=True)
+    options = planner_options(args)
+    result = get_planner(args.planner, **options).solve(problem, time_limit=args.time_limit)
+    if not result.solved:
+        if args.json:
+            print(json.dumps(result.as_dict(), indent=2))
+        print(f"no plan: {result.status.value}", file=sys.stderr)
+        if result.relaxed_proof:
+            return int(ExitCode.UNSOLVABLE_RELAXED)
+        return int(STATUS_EXIT[result.status])
+    replay_plan(world, state, goal, list(result.plan))
+    out = sys.stdout if not args.json else sys.stderr  # JSON alone on stdout
+
+    def on_step(step, decision) -> None:
+        if step.ok:
+            print(f"ok      {step.action}  ({step.planning_time:.2f} s planning)", file=out,
+                  flush=True)
+            return
+        then = {"retry": "retrying with new samples", "exclude": "replanning around it",
+                None: "stopping"}[decision]
+        print(f"FAILED  {step.action}  {step.kind}: {step.reason}; {then}", file=out,
+              flush=True)
+
+    def on_replan(recovery) -> None:
+        text = recovery.describe() if recovery is not None else "no plan around the failures"
+        print(f"  replanned: {text}", file=out, flush=True)
+
+    print(f"; plan of {len(result.plan)} actions, carried out in scene {task.scene}", file=out,
+          flush=True)
+    with GroundedExecutor(world, state, seed=args.motion_seed, gui=args.gui) as executor:
+        run = solve_grounded(world, state, goal, result.plan, executor, planner=args.planner,
+                             max_replans=args.max_replans, time_limit=args.time_limit,
+                             on_step=on_step, on_replan=on_replan, **options)
+    executed = SearchResult(status=Status.SOLVED, plan=list(run.executed),
+                            cost=len(run.executed)) if run.success else None
+    if args.json:
+        data = result.as_dict()
+        data["grounded"] = {
+            "success": run.success, "stop_reason": run.stop_reason, "replans": run.replans,
+            "failures": run.failures, "executed_plan": list(run.executed),
+            "wall_time": round(run.wall_time, 3),
+            "exclusions": [str(e) for e in run.constraints.exclusions],
+            "steps": [{"action": s.action, "ok": s.ok, "kind": s.kind, "reason": s.reason,
+                       "planning_time": round(s.planning_time, 4)} for s in run.steps],
+        }
+        print(json.dumps(data, indent=2))
+    if run.success:
+        print(f"; goal reached in the scene: {len(run.executed)} actions, {run.failures} "
+              f"geometric failure(s), {run.replans} replan(s), {run.wall_time:.1f} s", file=out)
+        if not args.json:
+            sys.stdout.write(format_plan(executed))
+        if args.plan_file is not None:
+            write_text_atomic(args.plan_file, format_plan(executed))
+        return int(ExitCode.SOLVED)
+    print(f"symplan: the goal was not reached in the scene ({run.stop_reason}) after "
+          f"{len(run.executed)} actions and {run.replans} replan(s)", file=sys.stderr)
+    return int(ExitCode.INVALID_PLAN)

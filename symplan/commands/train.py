@@ -50,6 +50,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
     p.add_argument("--history-window", type=int, default=None,
                    help="most recent actions rendered as history (default 10)")
+    p.add_argument("--history-mode", choices=("sliding", "blocks"), default=None,
+                   help="sliding: the last --history-window actions (default); blocks: the "
+                   "actions since the previous block of half the window began, so a causal LM "
+                   "shares one history among a block's steps (docs/learned.md)")
+    p.add_argument("--episode-chunk", type=int, default=0,
+                   help="batch runs of N consecutive steps of an episode (0: shuffled steps); "
+                   "a GPT-2 backbone then computes each run's goal and history once")
     p.add_argument("--max-nodes", type=int, default=None, help="observation nodes kept (64)")
     p.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
     p.add_argument("--no-tensorboard", action="store_true", help="CSV log only")
@@ -74,6 +81,8 @@ def run(args: argparse.Namespace) -> int:
     features = FeatureConfig()
     if args.history_window is not None:
         features = dataclasses.replace(features, history_window=args.history_window)
+    if args.history_mode is not None:
+        features = dataclasses.replace(features, history_mode=args.history_mode)
     if args.max_nodes is not None:
         features = dataclasses.replace(features, max_nodes=args.max_nodes)
     from learned.variants import get_variant
@@ -86,7 +95,8 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
         warmup_steps=args.warmup, max_steps=args.steps, checkpoint_every=args.checkpoint_every,
         log_every=args.log_every, val_data=args.val_data, val_every=args.val_every,
-        workers=args.workers, tensorboard=not args.no_tensorboard, features=features)
+        workers=args.workers, episode_chunk=args.episode_chunk,
+        tensorboard=not args.no_tensorboard, features=features)
 
     stop = {"requested": False}
 

@@ -27,7 +27,7 @@ STEPS_DIR = "steps"
 COMPRESSION = "zstd"
 # Settings that must match for --resume to continue a collection.
 SETTINGS = ("domain", "split", "episodes", "seed", "shard_size", "max_steps", "planner",
-            "units_per_plan", "world_model")
+            "units_per_plan", "world_model", "ground", "render")
 
 
 def shard_name(shard: int) -> str:
@@ -55,6 +55,8 @@ class Manifest:
     units_per_plan: int | None
     world_model: str
     symplan_version: str = ""
+    ground: bool = False  # grounded in the geometry (collect-expert --ground)
+    render: str = ""  # "WxH" of the egocentric frames (--render), "" for none
     completed: list[int] = field(default_factory=list)
     # Per completed shard: [episodes, successes, steps], for the summary of a resumed run.
     totals: dict[str, list[int]] = field(default_factory=dict)

@@ -35,7 +35,7 @@ from gymnasium import spaces
 
 from symplan.world.datafiles import HOUSEHOLD_DIR
 from symplan.world.goals import Goal
-from symplan.world.observation import Observation
+from symplan.world.observation import Node, Observation
 from symplan.world.simulator import HouseholdWorld, InfeasibleAction, action_text
 from symplan.world.state import WorldState
 from symplan.world.tasks import HouseholdTask, TaskSampler, task_from_dict
@@ -50,6 +50,7 @@ ID_CHARSET = string.ascii_lowercase + string.digits + "_"
 GOAL_CHARSET = string.ascii_letters + string.digits + "(),:; _"
 ACTION_CHARSET = string.ascii_letters + string.digits + "() _-"
 MAX_TEXT = 1024
+NODE_CACHE_SIZE = 50_000  # encoded nodes an env keeps (see _cached)
 BOUND = 1000.0  # metres: the bound of every coordinate and size feature (layouts are far smaller)
 
 
@@ -58,41 +59,75 @@ _STATE_INDEX = {s: k for k, s in enumerate(STATE_FLAGS)}
 _RELATION_INDEX = {r: k for k, r in enumerate(EDGE_RELATIONS)}
 
 
-def encode_observation(obs: Observation, goal_text: str) -> dict[str, Any]:
-    """The Gymnasium form of an observation (see the module docstring)."""
-    index = {n.id: k for k, n in enumerate(obs.nodes)}
-    rows = []
-    for n in obs.nodes:
-        flags = [0.0] * len(STATE_FLAGS)
-        for s in n.states:
-            if s in _STATE_INDEX:
-                flags[_STATE_INDEX[s]] = 1.0
-        rows.append((*_CATEGORY_FLAGS[n.category], *flags, *n.center, *n.size, n.yaw))
-    feats = np.array(rows, dtype=np.float32).reshape(len(rows), NODE_FEATURES)
-    edges = [e for e in obs.edges if e.source in index and e.target in index]
-    links = np.array([(index[e.source], index[e.target]) for e in edges],
-                     dtype=np.int64).reshape(-1, 2)
-    kinds = np.array([_RELATION_INDEX[e.relation] for e in edges], dtype=np.int64)
-    agent = next((n.center for n in obs.nodes if n.category == "agent"), (0.0, 0.0, 0.0))
+NodeCache = dict  # id(node) -> (node, its encoded form): see encode_observation
+
+
+def _cached(cache: NodeCache | None, nodes: tuple[Node, ...], build) -> list:
+    """``build(node)`` for every node, remembered per node object. The world hands out the
+    same node objects for what has not changed (``HouseholdWorld.observe``), so most nodes of a
+    step were encoded at an earlier step. An entry keeps its node alive, so the id cannot be
+    reused meanwhile."""
+    if cache is None:
+        return [build(n) for n in nodes]
+    if len(cache) > NODE_CACHE_SIZE:
+        cache.clear()
+    out = []
+    get = cache.get
+    for n in nodes:
+        entry = get(id(n))
+        if entry is None or entry[0] is not n:
+            entry = cache[id(n)] = (n, build(n))
+        out.append(entry[1])
+    return out
+
+
+def _feature_row(n: Node) -> bytes:
+    """The node's feature row as float32 bytes: a step's matrix is then one join away."""
+    flags = [0.0] * len(STATE_FLAGS)
+    for s in n.states:
+        if s in _STATE_INDEX:
+            flags[_STATE_INDEX[s]] = 1.0
+    row = (*_CATEGORY_FLAGS[n.category], *flags, *n.center, *n.size, n.yaw)
+    return np.array(row, dtype=np.float32).tobytes()
+
+
+def encode_observation(obs: Observation, goal_text: str, cache: NodeCache | None = None
+                       ) -> dict[str, Any]:
+    """The Gymnasium form of an observation (see the module docstring). ``cache``: a dict
+    the caller keeps across steps to reuse the feature rows of unchanged nodes."""
+    nodes = obs.nodes
+    index = {n.id: k for k, n in enumerate(nodes)}
+    rows = b"".join(_cached(cache, nodes, _feature_row))
+    feats = np.frombuffer(bytearray(rows), dtype=np.float32).reshape(len(nodes), NODE_FEATURES)
+    links, kinds = [], []
+    for e in obs.edges:
+        source, target = index.get(e.source), index.get(e.target)
+        if source is not None and target is not None:
+            links += (source, target)
+            kinds.append(_RELATION_INDEX[e.relation])
+    links = np.array(links, dtype=np.int64).reshape(-1, 2)
+    kinds = np.array(kinds, dtype=np.int64)
+    agent = next((n.center for n in nodes if n.category == "agent"), (0.0, 0.0, 0.0))
     return {
         "goal": goal_text,
         "graph": spaces.GraphInstance(feats, kinds, links),
         "node_ids": tuple(index),
-        "node_classes": tuple(n.class_name for n in obs.nodes),
+        "node_classes": tuple(n.class_name for n in nodes),
         "agent_position": np.array([agent[0], agent[1], 0.0], dtype=np.float32),
     }
 
 
 def observation_dict(obs: Observation) -> dict[str, Any]:
     """The same dict as ``Observation.to_dict()``, built field by field: ``dataclasses.asdict``
-    deep-copies every value and would cost more than the whole step."""
+    deep-copies every value and would cost more than the whole step. Every call returns new
+    dicts and lists (a caller may change them)."""
+    nodes = [{"id": i, "class_name": c, "category": k, "states": list(st), "center": list(xyz),
+              "size": list(size), "yaw": yaw}
+             for i, c, k, st, xyz, size, yaw in (n.fields for n in obs.nodes)]
     return {
         "agent_room": obs.agent_room,
         "agent_place": obs.agent_place,
-        "nodes": [{"id": n.id, "class_name": n.class_name, "category": n.category,
-                   "states": list(n.states), "center": [float(v) for v in n.center],
-                   "size": [float(v) for v in n.size], "yaw": float(n.yaw)}
-                  for n in obs.nodes],
+        "nodes": nodes,
         "edges": [{"source": e.source, "relation": e.relation, "target": e.target}
                   for e in obs.edges],
     }
@@ -128,6 +163,8 @@ class HouseholdEnv(gym.Env):
         self.observation: Observation | None = None
         self.steps = 0
         self.progress = 0.0
+        # Node feature rows, reused across steps and episodes.
+        self._node_cache: NodeCache = {}
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict | None = None
@@ -143,7 +180,7 @@ class HouseholdEnv(gym.Env):
         self.progress = self.world.goal_progress(self.state, self.goal)
         self.observation = self.world.observe(self.state)
         success = self.world.is_goal(self.state, self.goal)
-        return (encode_observation(self.observation, self.goal_text),
+        return (encode_observation(self.observation, self.goal_text, self._node_cache),
                 self._info(success, True, "", ""))
 
     def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
@@ -167,8 +204,8 @@ class HouseholdEnv(gym.Env):
         terminated = success
         truncated = not success and self.steps >= self.max_steps
         info = self._info(success, valid, reason, executed)
-        return (encode_observation(self.observation, self.goal_text), self.progress - before,
-                terminated, truncated, info)
+        obs = encode_observation(self.observation, self.goal_text, self._node_cache)
+        return (obs, self.progress - before, terminated, truncated, info)
 
     def render(self) -> str | None:
         if self.render_mode != "ansi" or self.observation is None:

@@ -6,10 +6,12 @@ The scene keeps every solid in one ``fcl.DynamicAABBTreeCollisionManager``; a qu
 touching shapes as colliding, which is why furniture is inset and items float a millimetre above
 what carries them.
 
-The motion planners' inner loop goes through ``candidate_pairs`` first: a numpy
-separating-axis test of oriented boxes around every solid, over all pairs at once. It can only
-prove that two solids are apart (each lies inside its box); every pair it cannot clear goes to
-FCL. In free space that is no FCL call at all, near furniture a few.
+The motion planners' inner loop prefilters in numpy, over many states and pairs at once:
+world-aligned boxes (``aabb_pairs``, one axis on every pair, the other two on what is left),
+then the separating-axis test of the oriented boxes around every solid (``obb_overlap``; in the
+plane, ``rect_overlap``, for boxes that only turn about z). These can only prove that two
+solids are apart (each lies inside its box); every pair they cannot clear goes to FCL. In free
+space that is no FCL call at all, near furniture a few.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ class NamedObjects:
         set_pose(obj, pose)
         self.by_owner.setdefault(owner, []).append((obj, local))
         self.owner_of[id(geom)] = owner
+        self.owner_of[id(obj)] = owner  # checkers name what they hit by the object
         self._geoms.append(geom)
         self.boxes[id(obj)] = (pose, np.asarray(half, float))
         return obj
@@ -74,14 +77,14 @@ class NamedObjects:
 
     def near(self, point: np.ndarray, radius: float, owners) -> list[fcl.CollisionObject]:
         """Objects of ``owners`` whose bounding sphere comes within ``radius`` of ``point``."""
-        out = []
-        for owner in owners:
-            for obj, _ in self.by_owner.get(owner, ()):
-                pose, half = self.boxes[id(obj)]
-                if float(np.linalg.norm(pose[:3, 3] - point)) <= radius + float(
-                        np.linalg.norm(half)):
-                    out.append(obj)
-        return out
+        objs = [obj for owner in owners for obj, _ in self.by_owner.get(owner, ())]
+        if not objs:
+            return []
+        boxes = [self.boxes[id(obj)] for obj in objs]
+        centers = np.array([pose[:3, 3] for pose, _ in boxes])
+        spheres = np.linalg.norm(np.array([half for _, half in boxes]), axis=1)
+        close = np.linalg.norm(centers - np.asarray(point, float), axis=1) <= radius + spheres
+        return [obj for obj, keep in zip(objs, close.tolist(), strict=True) if keep]
 
     def box_arrays(self, objects: list) -> BoxSet:
         poses = [self.boxes[id(o)][0] for o in objects]
@@ -97,6 +100,8 @@ class BoxSet:
         self.rotations = rotations
         self.halves = halves
         self.aabb = aabb_half(rotations, halves)  # half extents of the world-aligned boxes
+        self.lo = centers - self.aabb  # corners of the world-aligned boxes
+        self.hi = centers + self.aabb
 
     @classmethod
     def of(cls, poses, halves) -> BoxSet:
@@ -107,6 +112,16 @@ class BoxSet:
 
     def __len__(self) -> int:
         return len(self.centers)
+
+    def subset(self, index: np.ndarray) -> BoxSet:
+        return BoxSet(self.centers[index], self.rotations[index], self.halves[index])
+
+    def within(self, lo, hi) -> np.ndarray:
+        """Indices of the boxes whose world-aligned box meets the region [lo, hi] (x, y, z;
+        fewer coordinates leave the others free)."""
+        k = len(lo)
+        meets = (self.lo[:, :k] <= np.asarray(hi)) & (self.hi[:, :k] >= np.asarray(lo))
+        return np.nonzero(meets.all(axis=1))[0]
 
 
 def aabb_half(rotations: np.ndarray, halves: np.ndarray) -> np.ndarray:
@@ -140,6 +155,43 @@ def obb_overlap(ca, ra, ha, cb, rb, hb, eps: float = 1e-9) -> np.ndarray:
            hb[..., _J1] * ar[..., _I0, _J2] + hb[..., _J2] * ar[..., _I0, _J1])
     out &= (lhs <= rhs).all(axis=-1)
     return out
+
+
+def upright(rotations: np.ndarray) -> np.ndarray:
+    """Which rotations (N, 3, 3) only turn about z (their z axis is the world's, up or down)."""
+    return np.abs(rotations[:, 2, 2]) >= 1.0 - 1e-9
+
+
+def rect_overlap(ca, c, s, ha, cb, rb, hb, eps: float = 1e-9) -> np.ndarray:
+    """The separating-axis test of boxes A, turned by angles with cosine ``c`` and sine ``s``
+    about z, against upright boxes B (``upright(rb)``), for pairs whose heights overlap: then
+    only the four axes in the plane can separate them. Arrays with one leading axis (N);
+    True where they may touch, like ``obb_overlap`` but a quarter of its work."""
+    dx, dy = cb[:, 0] - ca[:, 0], cb[:, 1] - ca[:, 1]
+    ux, uy, vx, vy = rb[:, 0, 0], rb[:, 1, 0], rb[:, 0, 1], rb[:, 1, 1]
+    a1u, a1v = np.abs(c * ux + s * uy) + eps, np.abs(c * vx + s * vy) + eps
+    a2u, a2v = np.abs(c * uy - s * ux) + eps, np.abs(c * vy - s * vx) + eps
+    hax, hay, hbx, hby = ha[:, 0], ha[:, 1], hb[:, 0], hb[:, 1]
+    out = np.abs(c * dx + s * dy) <= hax + hbx * a1u + hby * a1v
+    out &= np.abs(c * dy - s * dx) <= hay + hbx * a2u + hby * a2v
+    out &= np.abs(ux * dx + uy * dy) <= hbx + hax * a1u + hay * a2u
+    out &= np.abs(vx * dx + vy * dy) <= hby + hax * a1v + hay * a2v
+    return out
+
+
+def aabb_pairs(lo: np.ndarray, hi: np.ndarray, obstacles: BoxSet) -> tuple[np.ndarray, ...]:
+    """Index tuples (leading indices of the moving boxes..., obstacle) of the world-aligned
+    boxes that meet: moving corners ``lo``, ``hi`` (..., 3) against the obstacles'. One axis
+    is tested on every pair, the other two only on the pairs that survive it."""
+    if len(obstacles) == 0:
+        return tuple(np.zeros(0, dtype=int) for _ in range(lo.ndim))
+    near = (lo[..., None, 0] <= obstacles.hi[:, 0]) & (hi[..., None, 0] >= obstacles.lo[:, 0])
+    idx = np.nonzero(near)
+    moving = idx[:-1]
+    j = idx[-1]
+    keep = ((lo[moving + (1,)] <= obstacles.hi[j, 1]) & (hi[moving + (1,)] >= obstacles.lo[j, 1])
+            & (lo[moving + (2,)] <= obstacles.hi[j, 2]) & (hi[moving + (2,)] >= obstacles.lo[j, 2]))
+    return tuple(i[keep] for i in idx)
 
 
 def candidate_pairs(centers: np.ndarray, rotations: np.ndarray, halves: np.ndarray,

@@ -28,6 +28,7 @@ from symplan.geometry.shapes import Part, box, cylinder
 from symplan.world.scene import SURFACE_MARGIN, WALL, Furniture
 
 INSET = 0.002
+PLINTH = 0.12  # metres: no interior level lower than this above the floor
 PANEL = 0.02  # side, back, shelf thickness
 DOOR = 0.02  # leaf thickness
 OPEN_ANGLE = math.pi / 2
@@ -139,11 +140,17 @@ def _chair(d: float, w: float, h: float, color) -> tuple[Part, ...]:
 
 
 def _levels(piece: Furniture, h: float) -> tuple[float, float, float]:
-    """Interior bottom z, top z and level height, as ``placement.interior`` defines them."""
+    """Interior bottom z, top z and level height, as ``placement.interior`` defines them,
+    except that the lowest level stands at least ``PLINTH`` above the floor (a kitchen base
+    cabinet's toe kick): a hand on an arm whose shoulder is half a metre up cannot reach in
+    at ankle height. The levels keep their number and share the rest of the height."""
     lo, hi = piece.cls.interior
     H = piece.size[2]
     bottom = -H / 2 + H * lo
     top = -H / 2 + H * hi
+    floor = -piece.center[2]  # the floor in the furniture frame
+    if floor + 0.01 >= -H / 2 and bottom < floor + PLINTH < top - 0.2:
+        bottom = floor + PLINTH
     return bottom, top, (top - bottom) / max(piece.cls.shelves, 1)
 
 

@@ -16,7 +16,9 @@ for this space, so every state on an interpolated path at that step has been che
 
 Determinism: OMPL's random seed is set from the caller's ``numpy.random.Generator`` before each
 query (OMPL reports that as an error once sampling has started, which is silenced: the seed does
-take effect for the planner and simplifier created afterwards).
+take effect for the planner and simplifier created afterwards), and a query stops on a budget
+of checked states (``MotionConfig.max_checks``), not on the clock: the same seed gives the same
+path on an idle or a loaded machine. The time limit stays as a safety net only.
 
 Logs: OMPL's output is off unless ``MotionConfig.verbose``. The checker never holds a reference
 to OMPL objects, so nothing forms a cycle through C++ and no nanobind leak report appears at
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -38,7 +41,11 @@ from symplan.geometry.robot import ARM_JOINTS, HAND_LINK, MobileManipulator
 from symplan.geometry.robot import GRASP_LINK as GRASP
 from symplan.geometry.scene import GeometricScene, owner_base
 
-CHUNK = 24  # states posed and prefiltered together
+# States are posed and prefiltered together in chunks that grow along a motion: a colliding
+# motion is usually rejected in its first small chunk, a free one pays numpy's fixed cost per
+# operation once per large chunk.
+CHUNKS = (8, 24, 64)
+FEW_PAIRS = 6  # box pairs left by the world-aligned test that go to FCL without the SAT test
 LOCAL_MARGIN = 1.5  # metres around start and goal a base query samples in first
 REACH = 1.05  # metres from the shoulder that a Panda with its hand can sweep
 PLANNERS = ("RRTConnect", "RRT", "RRTstar", "PRM", "KPIECE1", "BKPIECE1", "LBKPIECE1",
@@ -56,13 +63,20 @@ def _ompl():
 @dataclass(frozen=True)
 class MotionConfig:
     planner: str = DEFAULT_PLANNER
-    time_limit: float = 4.0  # seconds per query
+    # A query stops after ``max_checks`` checked states (a budget in work, not seconds, so a
+    # seeded query gives the same path however loaded the machine is); ``time_limit`` seconds
+    # is only the safety net (None for ``max_checks``: the time limit alone decides).
+    time_limit: float = 10.0
+    max_checks: int | None = 10_000
     base_step: float = 0.02  # metres between checked base states
     base_yaw_step: float = 0.04  # radians between checked base headings
     arm_step: float = 0.02  # radians (joint-space distance) between checked arm states
     simplify: bool = True
     verbose: bool = False  # OMPL's own log
     planner_range: float | None = None  # OMPL "range" (max extension); None: OMPL's default
+    # The range for base queries (SE(2) distance, about metres): OMPL's default, a fifth of the
+    # apartment, makes extensions that almost always hit something in a furnished room.
+    base_range: float | None = 0.5
     # The planner checks motions at ``coarse`` times the step; the path it returns is then
     # re-checked at the step itself (and planned again at the step if that fails).
     coarse: float = 2.5
@@ -127,23 +141,26 @@ def check_order(n: int) -> tuple[int, ...]:
     return tuple(order)
 
 
-def _batch_candidates(mats: np.ndarray, halves: np.ndarray, obstacles: col.BoxSet
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(state, moving, obstacle) index triples whose boxes may touch, for moving boxes posed
-    by ``mats`` (n, M, 4, 4) with half extents ``halves`` (M, 3)."""
-    if len(obstacles) == 0:
-        e = np.zeros(0, dtype=int)
-        return e, e, e
-    centers = mats[:, :, :3, 3]
-    reach = col.aabb_half(mats[:, :, :3, :3], np.broadcast_to(halves, mats.shape[:2] + (3,)))
-    near = (np.abs(centers[:, :, None, :] - obstacles.centers[None, None, :, :]) <=
-            reach[:, :, None, :] + obstacles.aabb[None, None, :, :]).all(-1)
-    si, mi, oj = np.nonzero(near)
-    if len(si) == 0:
-        return si, mi, oj
-    keep = col.obb_overlap(centers[si, mi], mats[si, mi, :3, :3], halves[mi],
-                           obstacles.centers[oj], obstacles.rotations[oj], obstacles.halves[oj])
-    return si[keep], mi[keep], oj[keep]
+@lru_cache(maxsize=4096)
+def chunks(n: int) -> tuple[np.ndarray, ...]:
+    """``check_order(n)`` cut into chunks of the sizes ``CHUNKS`` (the last size repeats)."""
+    order, out, start = check_order(n), [], 0
+    while start < n:
+        size = CHUNKS[min(len(out), len(CHUNKS) - 1)]
+        index = np.array(order[start:start + size])
+        index.setflags(write=False)  # shared by every call (cached)
+        out.append(index)
+        start += size
+    return tuple(out)
+
+
+def _posed_boxes(mats: np.ndarray, halves: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Centres and world-aligned corners (lo, hi) of boxes posed by ``mats`` (..., 4, 4) with
+    half extents ``halves`` (broadcast to the leading axes)."""
+    centers = mats[..., :3, 3]
+    reach = col.aabb_half(mats[..., :3, :3], np.broadcast_to(halves, centers.shape))
+    return centers, centers - reach, centers + reach
 
 
 def _group_by_state(si: np.ndarray, *rest: np.ndarray) -> dict[int, list[tuple]]:
@@ -164,7 +181,8 @@ class BaseChecker:
     """Is the robot, as it stands (arms, lift, held items), free at base pose (x, y, yaw)?
 
     The robot is the box around everything it is made of (``travel_box``); the numpy
-    prefilter clears most obstacles, FCL decides the rest.
+    prefilter clears most obstacles, FCL decides the rest. A query confined to a region
+    checks only the obstacles within the robot's reach of it (``cropped``).
     """
 
     def __init__(self, geo: GeometricScene, robot: MobileManipulator) -> None:
@@ -172,11 +190,32 @@ class BaseChecker:
         self.box = fcl.CollisionObject(fcl.Box(*extents), fcl.Transform())
         self.half = np.asarray(extents, float)[None, :] / 2
         self.offset = np.asarray(center, float)
+        # How far from the base origin (x, y) the box reaches, at any heading.
+        self.radius = float(np.hypot(*(np.abs(self.offset[:2]) + self.half[0, :2])))
         self.geo = geo
-        self.obstacle_objects = [o for owner in geo.obstacle_owners() for o in
-                                 geo.objects.objects(owner)]
-        self.obstacles = geo.objects.box_arrays(self.obstacle_objects)
+        objects = [o for owner in geo.obstacle_owners() for o in geo.objects.objects(owner)]
+        boxes = geo.objects.box_arrays(objects)
+        # The box keeps its height: what lies wholly above or below it can never touch it.
+        z_lo, z_hi = self.offset[2] - self.half[0, 2], self.offset[2] + self.half[0, 2]
+        level = np.nonzero((boxes.lo[:, 2] <= z_hi) & (boxes.hi[:, 2] >= z_lo))[0]
+        self.all_objects = [objects[i] for i in level.tolist()]
+        self.all_boxes = boxes.subset(level)
+        self.obstacle_objects, self.obstacles = self.all_objects, self.all_boxes
         self.checks = 0
+
+    @contextmanager
+    def cropped(self, lo, hi):
+        """Check only the obstacles that the robot can touch while its base (x, y) stays in
+        the rectangle [lo, hi]. Exact for every state an OMPL query with these bounds
+        checks: it samples inside them and interpolates straight, which stays inside."""
+        index = self.all_boxes.within(np.subtract(lo, self.radius), np.add(hi, self.radius))
+        saved = self.obstacle_objects, self.obstacles
+        self.obstacle_objects = [self.all_objects[i] for i in index.tolist()]
+        self.obstacles = self.all_boxes.subset(index)
+        try:
+            yield self
+        finally:
+            self.obstacle_objects, self.obstacles = saved
 
     def _mats(self, states: np.ndarray) -> np.ndarray:
         states = np.asarray(states, float).reshape(-1, 3)
@@ -192,23 +231,56 @@ class BaseChecker:
         return mats
 
     def valid_batch(self, states: np.ndarray) -> bool:
+        """All of ``states`` (n, 3) free? In bisection order and growing chunks (see
+        ``chunks``). The box only turns about z, so its world-aligned box comes from the
+        heading alone; oriented boxes and FCL follow for the obstacles that meets."""
         states = np.asarray(states, float).reshape(-1, 3)
-        order = check_order(len(states))
-        for start in range(0, len(order), CHUNK):
-            chunk = states[np.array(order[start:start + CHUNK])]
-            mats = self._mats(chunk)
-            si, _mi, oj = _batch_candidates(mats, self.half, self.obstacles)
-            pending = _group_by_state(si, oj)
-            for k in range(len(chunk)):
+        obs = self.obstacles
+        hx, hy, _hz = self.half[0]
+        ox, oy, oz = self.offset
+        for idx in chunks(len(states)):
+            x, y, yaw = states[idx].T
+            c, s = np.cos(yaw), np.sin(yaw)
+            cx, cy = x + c * ox - s * oy, y + s * ox + c * oy
+            ac, as_ = np.abs(c), np.abs(s)
+            near = ((np.abs(cx[:, None] - obs.centers[:, 0]) <= (ac * hx + as_ * hy)[:, None]
+                     + obs.aabb[:, 0]) &
+                    (np.abs(cy[:, None] - obs.centers[:, 1]) <= (as_ * hx + ac * hy)[:, None]
+                     + obs.aabb[:, 1]))
+            si, oj = np.nonzero(near)
+            if len(si) > FEW_PAIRS:
+                si, oj = self._separate(si, oj, cx, cy, c, s)
+            if len(si) == 0:
+                self.checks += len(idx)
+                continue
+            starts = np.searchsorted(si, np.arange(len(idx) + 1)).tolist()  # si ascends
+            hits = oj.tolist()
+            for k in range(len(idx)):
                 self.checks += 1
-                pairs = pending.get(k)
-                if pairs and not self._exact(mats[k, 0], pairs):
-                    return False
+                if starts[k] < starts[k + 1]:
+                    ck, sk = float(c[k]), float(s[k])
+                    self.box.setTransform(fcl.Transform(
+                        np.array(((ck, -sk, 0.0), (sk, ck, 0.0), (0.0, 0.0, 1.0))),
+                        np.array((cx[k], cy[k], oz))))
+                    if any(_touch(self.box, self.obstacle_objects[j])
+                           for j in hits[starts[k]:starts[k + 1]]):
+                        return False
         return True
 
-    def _exact(self, mat: np.ndarray, pairs) -> bool:
-        col.set_pose(self.box, mat)
-        return not any(_touch(self.box, self.obstacle_objects[j]) for (j,) in pairs)
+    def _separate(self, si, oj, cx, cy, c, s) -> tuple[np.ndarray, np.ndarray]:
+        """The candidate pairs (state, obstacle) the separating-axis test leaves: in the plane
+        for upright obstacles (heights overlap: others were dropped), in 3-D for the rest."""
+        obs = self.obstacles
+        ca = np.stack([cx[si], cy[si], np.full(len(si), self.offset[2])], axis=1)
+        half = np.broadcast_to(self.half, ca.shape)
+        rb = obs.rotations[oj]
+        keep = col.rect_overlap(ca, c[si], s[si], half, obs.centers[oj], rb, obs.halves[oj])
+        tilted = np.nonzero(~col.upright(rb))[0]
+        if len(tilted):
+            t = tilted
+            keep[t] = col.obb_overlap(ca[t], _yaw_rotations(c[si[t]], s[si[t]]), half[t],
+                                      obs.centers[oj[t]], rb[t], obs.halves[oj[t]])
+        return si[keep], oj[keep]
 
     def valid(self, x: float, y: float, yaw: float) -> bool:
         return self.valid_batch(np.array([[x, y, yaw]]))
@@ -220,6 +292,22 @@ class BaseChecker:
         col.set_pose(self.box, self._mats(np.array([[x, y, yaw]]))[0, 0])
         hit = self.geo.colliding_owners([self.box])
         return ", ".join(sorted(hit)) or "nothing"
+
+
+def hull_geometry(chain, link: int) -> fcl.Convex:
+    """The FCL convex of a link's exact hull, made once per chain and shared by every
+    checker's objects (building one takes milliseconds, a query's checker needs 19)."""
+    cache = chain.__dict__.setdefault("fcl_hulls", {})
+    if link not in cache:
+        cache[link] = col.convex(*chain.hull_faces(link))
+    return cache[link]
+
+
+def _yaw_rotations(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Rotations (n, 3, 3) about z by the angles with cosines ``c`` and sines ``s``."""
+    rot = np.zeros((len(c), 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+    return rot
 
 
 def _shape_half(shape) -> np.ndarray:
@@ -295,7 +383,7 @@ class ArmChecker:
         # two arms side by side are close, and their fat primitives would touch too often.
         frames = other.frames()
         for k in other.link_ids:
-            hull = fcl.CollisionObject(col.convex(*robot.chain.hull_faces(k)), fcl.Transform())
+            hull = fcl.CollisionObject(hull_geometry(robot.chain, k), fcl.Transform())
             col.set_pose(hull, frames[k])
             for shape in robot.chain.shapes[k]:
                 self.obstacle_objects.append(hull)
@@ -329,8 +417,11 @@ class ArmChecker:
         base_partners = {b for a, b in wanted if a == -1} | ({"held"} if held else set())
         self.base_moving = np.array([i for i, k in enumerate(self.moving_links)
                                      if k in base_partners], dtype=int)
-        self.hulls = {k: fcl.CollisionObject(col.convex(*robot.chain.hull_faces(k)),
-                                             fcl.Transform()) for k in [-1, *self.link_ids]}
+        self.hulls = {k: fcl.CollisionObject(hull_geometry(robot.chain, k), fcl.Transform())
+                      for k in [-1, *self.link_ids]}
+        # A link's frame from the pose of one of its solids (the exact hull sits there).
+        self.inv_locals = np.array([np.linalg.inv(m) for m in self.locals])
+        self.n_pairs = len(self.pair_a)
         self.checks = 0
 
     # ---------------------------------------------------------------- kinematics
@@ -351,100 +442,106 @@ class ArmChecker:
         """All of ``qs`` free? States go in bisection order, in chunks: a motion that collides
         is usually rejected in the first chunk, before the rest is even posed."""
         qs = np.asarray(qs, float).reshape(-1, ARM_JOINTS)
-        order = check_order(len(qs))
-        for start in range(0, len(order), CHUNK):
-            idx = np.array(order[start:start + CHUNK])
+        for idx in chunks(len(qs)):
             if not self._chunk_ok(qs[idx]):
                 return False
         return True
 
+    def _candidates(self, mats: np.ndarray) -> dict[int, list[tuple[int, int, int]]]:
+        """State -> the (kind, i, j) pairs that FCL must decide: kind 0 moving solid i against
+        obstacle j, 1 the self pair number i, 2 moving solid i against own-base solid j.
+        One world-aligned box test per kind, then one separating-axis test for them all."""
+        centers, lo, hi = _posed_boxes(mats, self.halves)
+        obs, base = self.obstacles, self.base_boxes
+        si, mi, oj = col.aabb_pairs(lo, hi, obs)
+        a, b = self.pair_a, self.pair_b
+        meets = ((lo[:, a] <= hi[:, b]) & (hi[:, a] >= lo[:, b])).all(axis=-1)
+        sp, pp = np.nonzero(meets)
+        bm = self.base_moving
+        sb, mb, bj = col.aabb_pairs(lo[:, bm], hi[:, bm], base)
+        state = np.concatenate([si, sp, sb])
+        kind = np.repeat([0, 1, 2], [len(si), len(sp), len(sb)])
+        i, j = np.concatenate([mi, pp, mb]), np.concatenate([oj, pp, bj])
+        if len(state) > FEW_PAIRS:
+            # The two boxes of each candidate: a moving solid, then the obstacle, the other
+            # solid of the self pair or the arm's base part.
+            first = np.concatenate([mi, a[pp], bm[mb]])
+            second = b[pp]
+            cb = np.concatenate([obs.centers[oj], centers[sp, second], base.centers[bj]])
+            rb = np.concatenate([obs.rotations[oj], mats[sp, second, :3, :3],
+                                 base.rotations[bj]])
+            hb = np.concatenate([obs.halves[oj], self.halves[second], base.halves[bj]])
+            keep = col.obb_overlap(centers[state, first], mats[state, first, :3, :3],
+                                   self.halves[first], cb, rb, hb)
+            state, kind, i, j = state[keep], kind[keep], i[keep], j[keep]
+        return _group_by_state(state, kind, i, j)
+
     def _chunk_ok(self, qs: np.ndarray) -> bool:
         mats = self._mats(qs)
-        si, mi, oj = _batch_candidates(mats, self.halves, self.obstacles)
-        scene_pairs = _group_by_state(si, mi, oj)
-        self_pairs = self._self_candidates(mats)
-        base_pairs = self._base_candidates(mats)
+        pending = self._candidates(mats)
         for k in range(len(qs)):
             self.checks += 1
-            if k in scene_pairs and self._hits(mats[k], qs[k], scene_pairs[k]):
-                return False
-            if k in self_pairs and self._self_hits(mats[k], qs[k], self_pairs[k]):
-                return False
-            if k in base_pairs and self._base_hits(mats[k], qs[k], base_pairs[k]):
+            pairs = pending.get(k)
+            if pairs and self._state_hits(mats[k], pairs, first_only=True):
                 return False
         return True
 
-    def _self_candidates(self, mats: np.ndarray) -> dict[int, list[tuple]]:
-        if len(self.pair_a) == 0:
-            return {}
-        a, b = mats[:, self.pair_a], mats[:, self.pair_b]
-        ov = col.obb_overlap(a[..., :3, 3], a[..., :3, :3], self.halves[self.pair_a],
-                             b[..., :3, 3], b[..., :3, :3], self.halves[self.pair_b])
-        si, pi = np.nonzero(ov)
-        return _group_by_state(si, pi)
+    def _state_hits(self, mats: np.ndarray, pairs, first_only: bool) -> list[str | None]:
+        """The pairs of one state that FCL finds touching, as obstacle names (None: the
+        robot's body or other arm; "self": the arm itself); only the first if ``first_only``."""
+        hits: list[str | None] = []
+        for kind, i, j in pairs:
+            if kind == 0:
+                hit = self._exact_pair(mats, i, self.obstacle_objects[j])
+                name = self.obstacle_names[j]
+            elif kind == 1:
+                hit = self._self_pair(mats, int(self.pair_a[i]), int(self.pair_b[i]))
+                name = "self"
+            else:
+                m = int(self.base_moving[i])
+                base_hull = self.hulls[-1]
+                col.set_pose(base_hull, self.mount)
+                col.set_pose(self.base_objects[j], self.mount @ self.chain.shapes[-1][j].local)
+                hit = self._exact_pair(mats, m, self.base_objects[j]) and \
+                    self._exact_pair(mats, m, base_hull)
+                name = "self"
+            if hit:
+                hits.append(name)
+                if first_only:
+                    break
+        return hits
 
-    def _base_candidates(self, mats: np.ndarray) -> dict[int, list[tuple]]:
-        if len(self.base_moving) == 0:
-            return {}
-        sub = mats[:, self.base_moving]
-        si, mi, bj = _batch_candidates(sub, self.halves[self.base_moving], self.base_boxes)
-        return _group_by_state(si, mi, bj)
+    def _exact(self, mats, i: int) -> fcl.CollisionObject:
+        """Moving solid ``i``'s exact shape, posed: the link's hull or the held item's part."""
+        k = self.moving_links[i]
+        if k == "held":
+            obj = self.moving_objects[i]
+            col.set_pose(obj, mats[i])
+            return obj
+        hull = self.hulls[k]
+        col.set_pose(hull, mats[i] @ self.inv_locals[i])
+        return hull
 
-    def _exact_pair(self, mats, q, i: int, other: fcl.CollisionObject, frames) -> bool:
+    def _exact_pair(self, mats, i: int, other: fcl.CollisionObject) -> bool:
         """FCL on moving solid ``i`` against ``other``: the primitive, then the link's hull."""
         obj = self.moving_objects[i]
         col.set_pose(obj, mats[i])
         if not _touch(obj, other):
             return False
-        k = self.moving_links[i]
-        if k == "held":
+        if self.moving_links[i] == "held":
             return True
-        if frames[0] is None:
-            frames[0] = self.chain.link_frames(q)
-        hull = self.hulls[k]
-        col.set_pose(hull, self.mount @ frames[0][k])
-        return _touch(hull, other)
+        return _touch(self._exact(mats, i), other)
 
-    def _hits(self, mats, q, pairs) -> bool:
-        frames = [None]
-        return any(self._exact_pair(mats, q, i, self.obstacle_objects[j], frames)
-                   for i, j in pairs)
-
-    def _self_hits(self, mats, q, pairs) -> bool:
-        frames = None
-        for (p,) in pairs:
-            i, j = int(self.pair_a[p]), int(self.pair_b[p])
-            a, b = self.moving_objects[i], self.moving_objects[j]
-            col.set_pose(a, mats[i])
-            col.set_pose(b, mats[j])
-            if not _touch(a, b):
-                continue
-            # The primitives touch: the exact hulls decide (item parts are exact already).
-            if frames is None:
-                frames = self.chain.link_frames(q)
-            exact = []
-            for idx, obj in ((i, a), (j, b)):
-                k = self.moving_links[idx]
-                if k == "held":
-                    exact.append(obj)
-                else:
-                    col.set_pose(self.hulls[k], self.mount @ frames[k])
-                    exact.append(self.hulls[k])
-            if _touch(exact[0], exact[1]):
-                return True
-        return False
-
-    def _base_hits(self, mats, q, pairs) -> bool:
-        frames = [None]
-        for mi, bj in pairs:
-            i = int(self.base_moving[mi])
-            base_hull = self.hulls[-1]
-            col.set_pose(base_hull, self.mount)
-            col.set_pose(self.base_objects[bj], self.mount @ self.chain.shapes[-1][bj].local)
-            if self._exact_pair(mats, q, i, self.base_objects[bj], frames) and \
-                    self._exact_pair(mats, q, i, base_hull, frames):
-                return True
-        return False
+    def _self_pair(self, mats, i: int, j: int) -> bool:
+        a, b = self.moving_objects[i], self.moving_objects[j]
+        col.set_pose(a, mats[i])
+        col.set_pose(b, mats[j])
+        if not _touch(a, b):
+            return False
+        # The primitives touch: the exact hulls decide (item parts are exact already). Two
+        # solids of one link share its hull object: they are never a self pair.
+        exact_a = self._exact(mats, i)
+        return _touch(exact_a, self._exact(mats, j))
 
     def valid(self, q) -> bool:
         return self.valid_batch(np.asarray(q, float)[None, :])
@@ -456,16 +553,13 @@ class ArmChecker:
         """What a configuration collides with, in words (for failure reasons)."""
         q = np.asarray(q, float)
         mats = self._mats(q[None])
-        si, mi, oj = _batch_candidates(mats, self.halves, self.obstacles)
-        hits: set[str] = set()
-        frames = [None]
-        for i, j in zip(mi.tolist(), oj.tolist(), strict=True):
-            if self._exact_pair(mats[0], q, i, self.obstacle_objects[j], frames):
-                name = self.obstacle_names[j]
+        pairs = self._candidates(mats).get(0, [])
+        hits = set()
+        for name in self._state_hits(mats[0], pairs, first_only=False):
+            if name == "self":
+                hits.add("the arm itself")
+            else:
                 hits.add(owner_base(name) if name else "the robot's own body or other arm")
-        if self._self_hits(mats[0], q, self._self_candidates(mats).get(0, [])) or \
-                self._base_hits(mats[0], q, self._base_candidates(mats).get(0, [])):
-            hits.add("the arm itself")
         return ", ".join(sorted(hits)) or "nothing"
 
 
@@ -489,10 +583,19 @@ def arm_segment(a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
 
 
 def base_segment(a: np.ndarray, b: np.ndarray, step: float, yaw_step: float) -> np.ndarray:
-    """Like ``arm_segment`` for (x, y, yaw), turning the short way round."""
-    d = np.array([b[0] - a[0], b[1] - a[1], wrap(b[2] - a[2])])
-    n = max(1, math.ceil(math.hypot(d[0], d[1]) / step), math.ceil(abs(d[2]) / yaw_step))
-    out = a + d * (np.arange(1, n + 1)[:, None] / n)
+    """Like ``arm_segment`` for (x, y, yaw), turning the short way round. (In Python floats:
+    the planners call this for every motion they check.)"""
+    ax, ay, ayaw = float(a[0]), float(a[1]), float(a[2])
+    dx, dy, dyaw = float(b[0]) - ax, float(b[1]) - ay, wrap(float(b[2]) - ayaw)
+    n = max(1, math.ceil(math.hypot(dx, dy) / step), math.ceil(abs(dyaw) / yaw_step))
+    return np.array((ax, ay, ayaw)) + np.array((dx, dy, dyaw)) * _fractions(n)
+
+
+@lru_cache(maxsize=1024)
+def _fractions(n: int) -> np.ndarray:
+    """(n, 1): 1/n, 2/n, ..., 1 (cached, read-only)."""
+    out = np.arange(1, n + 1)[:, None] / n
+    out.setflags(write=False)
     return out
 
 
@@ -584,10 +687,13 @@ class MotionPlanner:
             return MotionPath(np.array([start]), time.perf_counter() - t0, checker.checks,
                               self.config.planner)
         line = self.base_segment(start, goal)
-        if checker.valid_batch(line):
+        with checker.cropped(np.minimum(start[:2], goal[:2]), np.maximum(start[:2], goal[:2])):
+            free = checker.valid_batch(line)  # the line stays in the box of its ends
+        if free:
             return MotionPath(np.vstack([start, line]), time.perf_counter() - t0,
                               checker.checks, "straight")
         c = self.config
+        reach = c.base_range if c.base_range is not None else c.planner_range
 
         def to_state(s, v):
             s.setX(v[0])
@@ -607,11 +713,11 @@ class MotionPlanner:
                     max(lo[1], min(start[1], goal[1]) - LOCAL_MARGIN))
         local_hi = (min(hi[0], max(start[0], goal[0]) + LOCAL_MARGIN),
                     min(hi[1], max(start[1], goal[1]) + LOCAL_MARGIN))
-        attempts = [(local_lo, local_hi, c.time_limit / 2), (lo, hi, c.time_limit / 2)]
+        attempts = [(local_lo, local_hi, 0.5), (lo, hi, 0.5)]
         if local_lo == lo and local_hi == hi:
-            attempts = [(lo, hi, c.time_limit)]
+            attempts = [(lo, hi, 1.0)]
         result: MotionResult = MotionFailure("no attempt")
-        for box_lo, box_hi, limit in attempts:
+        for box_lo, box_hi, share in attempts:
             space = ob.SE2StateSpace()
             bounds = ob.RealVectorBounds(2)
             bounds.setLow(0, box_lo[0])
@@ -622,12 +728,14 @@ class MotionPlanner:
             diag = float(np.hypot(box_hi[0] - box_lo[0], box_hi[1] - box_lo[1]))
             fraction = min(resolution_fraction(c.base_step, diag),
                            resolution_fraction(c.base_yaw_step, math.pi))
-            result = self._solve(space, checker, fraction, start, goal, to_state, from_state,
-                                 self.base_segment, coarse, rng, t0, limit)
+            with checker.cropped(box_lo, box_hi):
+                result = self._solve(space, checker, fraction, start, goal, to_state,
+                                     from_state, self.base_segment, coarse, rng, t0, share,
+                                     reach)
             if isinstance(result, MotionPath):
                 break
         if isinstance(result, MotionFailure) and result.reason.startswith(c.planner):
-            result = MotionFailure(f"{c.planner} found no path in {c.time_limit:g} s",
+            result = MotionFailure(self._no_path(result.reason.endswith(" s")),
                                    time.perf_counter() - t0, checker.checks)
         return result
 
@@ -681,7 +789,7 @@ class MotionPlanner:
             return arm_segment(np.asarray(a, float), np.asarray(b, float), step)
 
         return self._solve(space, checker, fraction, start, goal, to_state, from_state,
-                           self.arm_segment, coarse, rng, t0, self.config.time_limit)
+                           self.arm_segment, coarse, rng, t0, 1.0, self.config.planner_range)
 
     def straight_arm(self, robot: MobileManipulator, side: str, goal, checker: ArmChecker
                      ) -> MotionResult:
@@ -699,17 +807,29 @@ class MotionPlanner:
 
     # ----------------------------------------------------------------- internals
     def _solve(self, space, checker, fraction, start, goal, to_state, from_state, segment,
-               coarse, rng, t0, limit: float) -> MotionResult:
-        result = self._solve_at(space, checker, fraction * self.config.coarse, start, goal,
-                                to_state, from_state, segment, coarse, rng, t0, limit)
+               coarse, rng, t0, share: float, reach: float | None) -> MotionResult:
+        """Plan at the coarse resolution, and at the step itself if the coarse path fails its
+        check at the step; ``share`` of the query's budget (checks and seconds) is spent here,
+        ``reach`` is the planner's range (None: OMPL's default)."""
+        c = self.config
+        budget = None if c.max_checks is None else int(c.max_checks * share)
+        stop = _Budget(checker, budget, c.time_limit * share)
+        result = self._solve_at(space, checker, fraction * c.coarse, start, goal, to_state,
+                                from_state, segment, coarse, rng, t0, stop, reach)
         if isinstance(result, MotionFailure) and result.reason == _FAILED_CHECK \
-                and self.config.coarse != 1.0:
+                and c.coarse != 1.0 and not stop():
             result = self._solve_at(space, checker, fraction, start, goal, to_state,
-                                    from_state, segment, segment, rng, t0, limit)
+                                    from_state, segment, segment, rng, t0, stop, reach)
         return result
 
+    def _no_path(self, timed_out: bool) -> str:
+        c = self.config
+        if c.max_checks is None or timed_out:
+            return f"{c.planner} found no path in {c.time_limit:g} s"
+        return f"{c.planner} found no path in {c.max_checks} checked states"
+
     def _solve_at(self, space, checker, fraction, start, goal, to_state, from_state, segment,
-                  plan_segment, rng, t0, limit: float) -> MotionResult:
+                  plan_segment, rng, t0, stop: _Budget, reach: float | None) -> MotionResult:
         ob, og, _ = _ompl()
         _seed_ompl(rng, self.config.verbose)
         si = ob.SpaceInformation(space)
@@ -725,14 +845,14 @@ class MotionPlanner:
         pdef = ob.ProblemDefinition(si)
         pdef.setStartAndGoalStates(s, g)
         planner = getattr(og, self.config.planner)(si)
-        if self.config.planner_range is not None and hasattr(planner, "setRange"):
-            planner.setRange(self.config.planner_range)
+        if reach is not None and hasattr(planner, "setRange"):
+            planner.setRange(reach)
         planner.setProblemDefinition(pdef)
         planner.setup()
-        planner.solve(float(limit))
+        planner.solve(ob.PlannerTerminationCondition(stop))
         if not pdef.hasExactSolution():
-            return MotionFailure(f"{self.config.planner} found no path in {limit:g} s",
-                                 time.perf_counter() - t0, checker.checks)
+            return MotionFailure(self._no_path(stop.timed_out), time.perf_counter() - t0,
+                                 checker.checks)
         path = pdef.getSolutionPath()
         if self.config.simplify:
             simplifier = og.PathSimplifier(si)
@@ -747,6 +867,24 @@ class MotionPlanner:
             return MotionFailure(_FAILED_CHECK, time.perf_counter() - t0, checker.checks)
         return MotionPath(waypoints, time.perf_counter() - t0, checker.checks,
                           self.config.planner)
+
+
+class _Budget:
+    """OMPL's termination condition: true once the checker has checked ``checks`` more states
+    (the budget that makes a seeded query repeatable), or ``seconds`` have passed (the
+    safety net: hitting it makes the result depend on the machine's load)."""
+
+    def __init__(self, checker, checks: int | None, seconds: float) -> None:
+        self.checker = checker
+        self.stop_at = None if checks is None else checker.checks + checks
+        self.deadline = time.perf_counter() + seconds
+        self.timed_out = False
+
+    def __call__(self) -> bool:
+        if self.stop_at is not None and self.checker.checks >= self.stop_at:
+            return True
+        self.timed_out = time.perf_counter() >= self.deadline
+        return self.timed_out
 
 
 _FAILED_CHECK = "the planned path failed its final collision check"

@@ -32,6 +32,8 @@ from symplan.geometry.robot import (
     CHASSIS,
     CHASSIS_Z,
     LIFT_RANGE,
+    MOUNT_X,
+    MOUNT_Y,
     PLATE,
     TRAVEL_LIFT,
     TUCK,
@@ -41,7 +43,12 @@ from symplan.geometry.scene import GeometricScene, find_spot, leaf_owner
 from symplan.geometry.shapes import Grasp, grasp_frame
 
 PRE_GRASP = 0.10  # metres the gripper stops short of a grasp along its approach
-STAGE = 0.30  # metres back along the approach: outside the holder, where the planner aims
+STAGE = 0.30  # metres back along the approach at most: outside the holder, where planning aims
+STAGE_ABOVE = 0.20  # metres above a surface grasp where the straight move down starts
+STAGE_CLEAR = 0.07  # metres the grasp point stays in front of a container at staging
+REACH_IN = (0.55, 0.62, 0.47, 0.70)  # shoulder-to-target distances for a reach into a shelf
+REACH_LOW = (0.66, 0.58, 0.74)  # ... into a shelf well below the lowest shoulder
+REACH_DOWN = (0.48, 0.58, 0.40, 0.66)  # ... for a reach down onto a surface
 LIFT_ITEM = 0.025  # metres an item is raised off its support before it is pulled out
 SHOULDER = 0.333  # Panda joint 2 above the arm's base
 STABLE_DRIFT = (0.01, 0.08)  # metres, radians an item may move when let go
@@ -235,6 +242,121 @@ def room_pose(geo: GeometricScene, robot: MobileManipulator, room: str,
     return None
 
 
+def reach_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
+                  point: np.ndarray, side: str, reaches: tuple[float, ...],
+                  checker: BaseChecker | None = None, count: int = 4,
+                  min_gap: float = 0.03) -> list[tuple[float, float, float]]:
+    """Collision-free base poses facing ``furniture`` from which arm ``side`` has ``point``
+    ahead of its shoulder at one of ``reaches`` (metres, horizontally): the stance a person
+    takes to reach into a shelf. Candidates shift the target sideways in the arm's view and
+    turn the base a little (an open door leaf stands at one side of the opening and the arm
+    sits off the base's centre), cheapest first: the first reach, straight ahead. The
+    robot's front stays ``min_gap`` from the piece's front face."""
+    checker = checker or BaseChecker(geo, robot)
+    frame = geo.frame(furniture)
+    piece = geo.piece(furniture)
+    forward, _ = travel_extent(robot)
+    t = (tf.invert(frame) @ np.array([*point[:3], 1.0]))[:2]
+    mount_y = -MOUNT_Y if side == "right" else MOUNT_Y
+    nearest = piece.size[0] / 2 + min_gap + forward  # base x (furniture frame) at the gap
+    steps = [(lateral, dyaw) for lateral in (0.0, 0.08, -0.08, 0.16, -0.16, 0.25, -0.25,
+                                             0.34, -0.34)
+             for dyaw in (0.0, 0.2, -0.2, 0.4, -0.4)]
+    steps.sort(key=lambda c: abs(c[0]) + 0.5 * abs(c[1]))
+    out: list[tuple[float, float, float]] = []
+    for reach in reaches:  # one stance per reach: the cheapest free one
+        for lateral, dyaw in steps:
+            psi = math.pi + dyaw  # the robot's heading in the furniture frame
+            f = np.array([math.cos(psi), math.sin(psi)])
+            left = np.array([-f[1], f[0]])
+            b = t - (reach + MOUNT_X) * f - (mount_y + lateral) * left
+            b[0] = max(b[0], nearest)
+            x, y = (frame @ np.array([b[0], b[1], 0.0, 1.0]))[:2]
+            yaw = (tf.yaw_of(frame) + psi + math.pi) % (2 * math.pi) - math.pi
+            pose = (float(x), float(y), float(yaw))
+            if any(abs(pose[0] - o[0]) + abs(pose[1] - o[1]) < 0.04 for o in out):
+                break  # the nearest-stance clamp made this reach the same as one before
+            if checker.valid(*pose):
+                out.append(pose)
+                break
+        if len(out) >= count:
+            break
+    return out
+
+
+def reaches_for(robot: MobileManipulator, z: float, relation: str) -> tuple[float, ...]:
+    """Shoulder-to-target distances worth standing at: a low shelf is reached with the arm
+    stretched forward and down (closer in, the forearm folds against the robot's front)."""
+    if relation != "inside":
+        return REACH_DOWN
+    lowest = CHASSIS_Z + CHASSIS[2] + LIFT_RANGE[0] + PLATE[2] + SHOULDER
+    return REACH_LOW if lowest - z > 0.25 else REACH_IN
+
+
+TOP_IN_SHELF = 0.04  # metres over an item that a hand reaching down inside a shelf starts
+
+
+def _out_front(geo: GeometricScene, furniture: str, pose: np.ndarray, extra: float = 0.0
+               ) -> np.ndarray:
+    """``pose`` slid horizontally out of the piece's front until it is ``STAGE_CLEAR`` in
+    front of it (plus ``extra``)."""
+    frame = geo.frame(furniture)
+    piece = geo.piece(furniture)
+    local = tf.invert(frame) @ np.append(pose[:3, 3], 1.0)
+    out = max(piece.size[0] / 2 - float(local[0]), 0.0) + STAGE_CLEAR + extra
+    moved = pose.copy()
+    moved[:3, 3] = pose[:3, 3] + frame[:3, 0] * out
+    return moved
+
+
+def grab_poses(geo: GeometricScene, furniture: str, world: np.ndarray, relation: str,
+               lift: float) -> list[np.ndarray]:
+    """Gripper poses of a grab: staging, pre-grasp, grasp, lifted, backing out, out. A
+    hand that takes an item from above inside a shelf comes in level, over the item, goes
+    down, and leaves level (there is no room to come from high above)."""
+    up = shifted(world, 0.0, lift)
+    if relation == "inside" and world[2, 2] < -0.85:
+        pre = shifted(world, -TOP_IN_SHELF)
+        out = _out_front(geo, furniture, shifted(up, -TOP_IN_SHELF))
+        return [_out_front(geo, furniture, pre), pre, world, up,
+                shifted(up, -TOP_IN_SHELF), out]
+    stage = stage_distance(geo, furniture, world, relation)
+    return [shifted(world, -stage), shifted(world, -PRE_GRASP), world, up,
+            shifted(up, -PRE_GRASP), shifted(up, -stage)]
+
+
+def place_poses(geo: GeometricScene, furniture: str, world: np.ndarray, relation: str,
+                raise_by: float) -> list[np.ndarray]:
+    """Gripper poses of a placement: staging, pre-place, above the spot, at it (let go),
+    backing off, out; from above inside a shelf as ``grab_poses`` has it."""
+    above = shifted(world, 0.0, raise_by)
+    if relation == "inside" and world[2, 2] < -0.85:
+        pre = shifted(above, -TOP_IN_SHELF)
+        back = shifted(world, -TOP_IN_SHELF)
+        return [_out_front(geo, furniture, pre), pre, above, world, back,
+                _out_front(geo, furniture, back)]
+    stage = stage_distance(geo, furniture, above, relation)
+    return [shifted(above, -stage), shifted(above, -PRE_GRASP), above, world,
+            shifted(world, -PRE_GRASP), shifted(world, -stage)]
+
+
+def stage_distance(geo: GeometricScene, furniture: str, grasp_world: np.ndarray,
+                   relation: str) -> float:
+    """How far back along the approach the gripper starts its straight move in: just
+    outside the piece's front for a reach into a container (the hand and fingers clear of
+    it), ``STAGE`` above for a surface. A fixed distance would put the staging pose of a
+    shallow reach inside the robot's own body."""
+    if relation != "inside":
+        return STAGE_ABOVE
+    frame = geo.frame(furniture)
+    piece = geo.piece(furniture)
+    a = grasp_world[:3, 2]
+    local = tf.invert(frame) @ np.append(grasp_world[:3, 3], 1.0)
+    depth = piece.size[0] / 2 - float(local[0])  # behind the front face
+    into = max(float(np.dot(a, -frame[:3, 0])), 0.3)
+    return float(np.clip(depth / into + STAGE_CLEAR, PRE_GRASP + 0.04, STAGE))
+
+
 def lift_for(robot: MobileManipulator, target_z: float, above: float = 0.15) -> float:
     """The torso lift that puts the shoulder ``above`` metres over ``target_z``."""
     plate_to_shoulder = PLATE[2] + SHOULDER
@@ -281,13 +403,17 @@ def world_grasps(geo: GeometricScene, item: str, furniture: str | None,
         a = world[:3, 2]
         into = float(np.dot(a, -front))
         if relation == "inside":
-            ok = into > 0.75 and abs(a[2]) < 0.5
+            # Straight in from the front, or from above where the shelf leaves room for the
+            # hand over the item (the checker decides).
+            ok = (into > 0.75 and abs(a[2]) < 0.5) or a[2] < -0.85
         else:
             ok = a[2] < -0.85 or (into > 0.6 and abs(a[2]) < 0.5)
         if ok:
             out.append((g, world))
-    # Prefer approaches straight into the piece, then top-down.
-    out.sort(key=lambda gw: -float(np.dot(gw[1][:3, 2], -front)) - 0.5 * float(-gw[1][2, 2]))
+    # Into a container: straight in first, then top-down. On a surface: top-down first (a
+    # hand coming in level with a low item has its wrist in the surface).
+    down = 0.5 if relation == "inside" else 2.0
+    out.sort(key=lambda gw: -float(np.dot(gw[1][:3, 2], -front)) - down * float(-gw[1][2, 2]))
     return out
 
 
@@ -306,22 +432,31 @@ class Chain:
 
 
 def ik_chain(robot: MobileManipulator, side: str, poses: list[np.ndarray],
-             rng: np.random.Generator, restarts: int = 14) -> list[np.ndarray] | None:
+             rng: np.random.Generator, restarts: int = 14,
+             valid: Callable[[int, np.ndarray], bool] | None = None
+             ) -> list[np.ndarray] | None:
     """IK along a list of gripper poses, each solution seeding the next, so that consecutive
     configurations are close and the straight joint-space moves between them stay near the
-    straight Cartesian line. None when some pose has no such solution."""
+    straight Cartesian line. The first pose's solutions are tried in turn (a reach into a
+    shelf often has one good branch among many), and ``valid(k, q)`` may reject the
+    configuration for pose k (a collision) so that another branch is tried. None when no
+    branch works."""
     arm = robot.arms[side]
-    out = []
-    seed = None
-    for k, pose in enumerate(poses):
-        q = arm.ik(pose, rng, restarts=restarts if k == 0 else 6, seed_q=seed)
-        if q is None:
-            return None
-        if seed is not None and float(np.max(np.abs(q - seed))) > 1.0:
-            return None  # the IK jumped to another branch: not a straight move
-        out.append(q)
-        seed = q
-    return out
+    firsts = arm.ik_solutions(poses[0], rng, seeds=max(12, 3 * restarts), want=6)
+    for q0 in firsts:
+        if valid is not None and not valid(0, q0):
+            continue
+        out = [q0]
+        for k, pose in enumerate(poses[1:], start=1):
+            q = arm.ik(pose, rng, restarts=3, seed_q=out[-1])
+            if q is None or float(np.max(np.abs(q - out[-1]))) > 1.0:
+                break  # no solution, or it jumped to another branch: not a straight move
+            if valid is not None and not valid(k, q):
+                break
+            out.append(q)
+        if len(out) == len(poses):
+            return out
+    return None
 
 
 def straight(planner: MotionPlanner, checker: ArmChecker, a: np.ndarray, b: np.ndarray,
@@ -422,12 +557,58 @@ class Manipulator:
 
     def _go(self, motion: Motion, goal) -> None:
         saved = Pose.of(self.robot)
+        mark = len(motion.segments)
+        try:
+            self._back_out(motion)
+        except PrimitiveFailure:
+            saved.restore(self.robot)
+            raise
         result = self.planner.plan_base(self.geo, self.robot, goal, self.rng)
         if isinstance(result, MotionFailure):
+            del motion.segments[mark:]
             saved.restore(self.robot)
             raise PrimitiveFailure("unreachable", result.reason)
         motion.add_path("base", result)
         self.robot.set_base(*goal)
+
+    def _lift_free(self, lift: float) -> bool:
+        try:
+            lift_motion(self.geo, self.robot, lift)
+            return True
+        except PrimitiveFailure:
+            return False
+
+    def _back_out(self, motion: Motion, step: float = 0.02, most: float = 0.6,
+                  until: Callable[[], bool] | None = None) -> None:
+        """Where the robot stands close in front of a piece, the box the base planner moves
+        (around the whole robot) may touch the piece though the robot itself does not:
+        back straight out, every step checked exactly (body, both arms and what they hold),
+        until that box is free."""
+        geo, robot = self.geo, self.robot
+        checker = BaseChecker(geo, robot)
+        done = until or (lambda: checker.valid(*robot.base))
+        if done():
+            return
+        x, y, yaw = (float(v) for v in robot.base)
+        path = [robot.base.copy()]
+        for k in range(1, int(most / step) + 1):
+            d = k * step
+            pose = (x - d * math.cos(yaw), y - d * math.sin(yaw), yaw)
+            robot.set_base(*pose)
+            for name, obj in robot.body_objects.items():
+                if col.any_collision(geo.manager, obj):
+                    raise PrimitiveFailure("blocked", f"backing out: the robot's {name} hits "
+                                           f"{', '.join(sorted(geo.colliding_owners([obj])))}")
+            for side, arm in robot.arms.items():
+                arm_checker = ArmChecker(geo, robot, side)
+                if not arm_checker.valid(arm.q):
+                    raise PrimitiveFailure("blocked", f"backing out: the {side} arm hits "
+                                                      f"{arm_checker.explain(arm.q)}")
+            path.append(np.array(pose))
+            if done():
+                motion.segments.append(Segment("base", np.array(path)))
+                return
+        raise PrimitiveFailure("blocked", "the robot cannot back away from where it stands")
 
     def _travel_posture(self, motion: Motion) -> None:
         """Both arms in their tuck/carry configuration and the torso at travel height."""
@@ -439,7 +620,12 @@ class Manipulator:
                                                              self.rng), side)
                 self.robot.set_arm(side, goal)
         if abs(self.robot.lift - TRAVEL_LIFT) > 1e-6:
-            values = lift_motion(self.geo, self.robot, TRAVEL_LIFT)
+            try:
+                values = lift_motion(self.geo, self.robot, TRAVEL_LIFT)
+            except PrimitiveFailure:
+                # Standing close under a counter's edge: back away, then move the torso.
+                self._back_out(motion, until=lambda: self._lift_free(TRAVEL_LIFT))
+                values = lift_motion(self.geo, self.robot, TRAVEL_LIFT)
             motion.segments.append(Segment("lift", values))
             self.robot.set_lift(TRAVEL_LIFT)
 
@@ -447,15 +633,25 @@ class Manipulator:
     def at_furniture(self, furniture: str, target_z: float,
                      attempt: Callable[[Motion], None],
                      aboves: tuple[float, ...] = (0.15, 0.3, -0.05),
-                     gaps: tuple[float, float] = (0.03, 0.3)) -> Motion:
+                     gaps: tuple[float, float] = (0.03, 0.3),
+                     stances: list[tuple[float, float, float]] | None = None) -> Motion:
         """Try ``attempt`` (which appends arm segments) from a few base poses and torso
-        heights in front of ``furniture``; the first that works is the motion. The robot
+        heights in front of ``furniture``; the first that works is the motion. ``stances``
+        (from ``reach_stances``: where the arm has the target in front of it) come first,
+        then where the robot stands; without them, sampled approach poses follow. The robot
         ends where the motion leaves it; on failure it is restored."""
         start = Pose.of(self.robot)
         reasons: list[str] = []
-        poses = [tuple(self.robot.base)]
-        poses += approach_poses(self.geo, self.robot, furniture, self.rng,
-                                count=self.approach_tries, gaps=gaps)
+        here = tuple(float(v) for v in self.robot.base)
+        if stances:
+            poses = list(stances)
+            if all(float(np.max(np.abs(np.array(here) - np.array(p)))) > 1e-6
+                   for p in poses):
+                poses.append(here)
+        else:
+            poses = [here]
+            poses += approach_poses(self.geo, self.robot, furniture, self.rng,
+                                    count=self.approach_tries, gaps=gaps)
         for base in poses:
             for lift in dict.fromkeys(lift_for(self.robot, target_z, a) for a in aboves):
                 start.restore(self.robot)
@@ -483,16 +679,25 @@ class Manipulator:
         if not grasps:
             raise PrimitiveFailure("grasp", f"no grasp of {item} can be reached from the front "
                                             f"of {furniture}")
-        target_z = float(geo.item_poses[item][2, 3])
+        point = geo.item_poses[item][:3, 3]
+        target_z = float(point[2])
+        stances = reach_stances(geo, self.robot, furniture, point, side,
+                                reaches_for(self.robot, target_z, relation),
+                                count=self.approach_tries)
 
         def attempt(motion: Motion) -> None:
             last = "no grasp was reachable"
+            free = ArmChecker(geo, self.robot, side)
+            touching = ArmChecker(geo, self.robot, side, ignore=frozenset({item}))
+
+            def valid(k: int, q: np.ndarray) -> bool:
+                # Staging and pre-grasp must be free; the grasp itself may touch the item.
+                return (free if k < 2 else touching).valid(q) if k < 3 else True
+
             for grasp, world in grasps[:6]:
                 lift = LIFT_ITEM if relation == "inside" else 0.05
-                up = shifted(world, 0.0, lift)
-                poses = [shifted(world, -STAGE), shifted(world, -PRE_GRASP), world, up,
-                         shifted(up, -PRE_GRASP), shifted(up, -STAGE)]
-                qs = ik_chain(self.robot, side, poses, self.rng)
+                poses = grab_poses(geo, furniture, world, relation, lift)
+                qs = ik_chain(self.robot, side, poses, self.rng, valid=valid)
                 if qs is None:
                     last = f"no inverse kinematics for a {grasp.label} grasp of {item}"
                     continue
@@ -503,7 +708,8 @@ class Manipulator:
                     last = err.reason
             raise PrimitiveFailure("grasp", last)
 
-        return self.at_furniture(furniture, target_z, attempt, _aboves(relation))
+        return self.at_furniture(furniture, target_z, attempt, _aboves(relation),
+                                 stances=stances)
 
     def _grab_with(self, motion: Motion, item: str, side: str, grasp: Grasp, qs) -> None:
         """Plan to a staging pose outside the holder, go straight in, close, lift, come
@@ -579,16 +785,22 @@ class Manipulator:
             raise PrimitiveFailure("no_space", f"no free, stable spot for {item} {where} "
                                                f"{furniture}")
         target_z = float(spots[0][2, 3])
+        stances = reach_stances(geo, robot, furniture, spots[0][:3, 3], side,
+                                reaches_for(robot, target_z, relation),
+                                count=self.approach_tries)
 
         def attempt(motion: Motion) -> None:
             last = "no placement was reachable"
+            holding = ArmChecker(geo, robot, side)
+
+            def valid(k: int, q: np.ndarray) -> bool:
+                return holding.valid(q) if k < 3 else True  # down to just above the spot
+
             for spot in spots:
                 world = spot @ grasp.item_T_grasp
                 raise_by = LIFT_ITEM if relation == "inside" else 0.05
-                above = shifted(world, 0.0, raise_by)
-                poses = [shifted(above, -STAGE), shifted(above, -PRE_GRASP), above, world,
-                         shifted(world, -PRE_GRASP), shifted(world, -STAGE)]
-                qs = ik_chain(robot, side, poses, self.rng)
+                poses = place_poses(geo, furniture, world, relation, raise_by)
+                qs = ik_chain(robot, side, poses, self.rng, valid=valid)
                 if qs is None:
                     last = f"no inverse kinematics to put {item} down there"
                     continue
@@ -599,7 +811,8 @@ class Manipulator:
                     last = err.reason
             raise PrimitiveFailure("place", last)
 
-        return self.at_furniture(furniture, target_z, attempt, _aboves(relation))
+        return self.at_furniture(furniture, target_z, attempt, _aboves(relation),
+                                 stances=stances)
 
     @staticmethod
     def _place_yaws(a_item: np.ndarray, side_grasp: bool) -> list[float]:

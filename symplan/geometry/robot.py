@@ -35,7 +35,7 @@ from symplan.geometry import transforms as tf
 from symplan.geometry.shapes import Grasp, ItemShape
 
 HANDS = ("right", "left")
-CHASSIS = (0.56, 0.56, 0.22)  # x (forward), y, z of the base box
+CHASSIS = (0.56, 0.56, 0.12)  # x (forward), y, z of the base box (a low base: low shelves)
 CHASSIS_Z = 0.02  # ground clearance
 COLUMN = (0.14, 0.20)
 COLUMN_X = -0.02
@@ -43,8 +43,8 @@ PLATE = (0.36, 0.56, 0.04)
 PLATE_X = 0.12
 MOUNT_Y = 0.17  # arms at y = +-MOUNT_Y (right arm on -y)
 MOUNT_X = 0.18
-LIFT_RANGE = (0.02, 0.80)  # plate bottom above the chassis top
-TRAVEL_LIFT = 0.30
+LIFT_RANGE = (0.0, 0.90)  # plate bottom above the chassis top: shoulders 0.51-1.41 m up
+TRAVEL_LIFT = 0.40
 ARM_JOINTS = 7
 GRASP_LINK = 11  # panda_grasptarget
 HAND_LINK = 8
@@ -55,6 +55,7 @@ TUCK = (0.0, -1.8, 0.0, -2.67, 0.0, 0.8, 0.785)
 # Reaching forward, elbow up: where IK restarts begin (the Panda's usual "ready" posture).
 READY = (0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785)
 BODY_COLOR = (0.3, 0.32, 0.36, 1.0)
+IK_TOLERANCE = (0.004, 0.03)  # metres, radians an IK solution may miss its target by
 
 
 @dataclass
@@ -294,6 +295,65 @@ def compute_self_pairs(chain: ArmChain, rng: np.random.Generator, samples: int =
     return [pair for pair, n in counts.items() if 0 < n < 0.9 * samples]
 
 
+def _dls(chain: ArmChain, q: np.ndarray, goal: np.ndarray, lower: np.ndarray,
+         upper: np.ndarray, tolerance: tuple[float, float], iterations: int,
+         want: int) -> np.ndarray:
+    """Damped least squares from every row of ``q`` at once; the rows that converged (rows
+    leave the batch as they converge; it stops once ``want`` have)."""
+    gp, gr = goal[:3, 3], goal[:3, :3]
+    eye = np.eye(6)
+    found: list[np.ndarray] = []
+    for _ in range(iterations):
+        frames = chain.link_frames_batch(q)
+        end = frames[GRASP_LINK]
+        ep = gp - end[:, :3, 3]
+        rerr = gr @ end[:, :3, :3].transpose(0, 2, 1)  # R_goal R_end^T
+        ew = 0.5 * np.stack([rerr[:, 2, 1] - rerr[:, 1, 2], rerr[:, 0, 2] - rerr[:, 2, 0],
+                             rerr[:, 1, 0] - rerr[:, 0, 1]], axis=1)
+        # sin(angle) * axis is small near a half turn too: such rows are not converged.
+        flipped = np.trace(rerr, axis1=1, axis2=2) < 0.0
+        done = ((np.einsum("ij,ij->i", ep, ep) <= tolerance[0] ** 2)
+                & (np.einsum("ij,ij->i", ew, ew) <= tolerance[1] ** 2) & ~flipped)
+        if done.any():
+            found.append(q[done])
+            if sum(len(f) for f in found) >= want or done.all():
+                break
+            keep = ~done
+            q, frames, end, ep, ew, flipped, rerr = (
+                q[keep], {k: v[keep] for k, v in frames.items()}, end[keep], ep[keep],
+                ew[keep], flipped[keep], rerr[keep])
+        # Away from a half turn, push along the axis that lines the x axes up.
+        ew = np.where(flipped[:, None], ew + _cross(end[:, :3, 0], gr[None, :, 0]), ew)
+        z = np.stack([frames[j][:, :3, 2] for j in range(ARM_JOINTS)], axis=1)  # (n, 7, 3)
+        p = np.stack([frames[j][:, :3, 3] for j in range(ARM_JOINTS)], axis=1)
+        jac = np.concatenate([_cross(z, end[:, None, :3, 3] - p), z], axis=2)  # (n, 7, 6)
+        err = np.concatenate([ep, ew], axis=1)
+        dq = _dls_step(jac, err, eye)
+        # Joints pinned at a limit and pushed past it: solve again without them.
+        pinned = ((q <= lower + 1e-6) & (dq < 0)) | ((q >= upper - 1e-6) & (dq > 0))
+        if pinned.any():
+            dq = _dls_step(jac * ~pinned[:, :, None], err, eye)
+        big = np.max(np.abs(dq), axis=1, keepdims=True)
+        dq *= np.minimum(1.0, 0.4 / np.maximum(big, 1e-12))
+        q = np.clip(q + dq, lower, upper)
+    return np.concatenate(found) if found else np.zeros((0, ARM_JOINTS))
+
+
+def _dls_step(jac: np.ndarray, err: np.ndarray, eye: np.ndarray) -> np.ndarray:
+    """J^T (J J^T + damping^2 I)^-1 err for every row (``jac`` is (n, 7, 6), J transposed).
+    The damping shrinks with the error: robust far away, Gauss-Newton fast near the goal."""
+    damping = 0.03 * np.clip(np.linalg.norm(err, axis=1) * 10.0, 0.03, 1.0)
+    jjt = jac.transpose(0, 2, 1) @ jac + (damping ** 2)[:, None, None] * eye
+    return (jac @ np.linalg.solve(jjt, err[:, :, None]))[:, :, 0]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (np.cross costs far more on small arrays)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
 @dataclass
 class Held:
     item: str
@@ -376,30 +436,23 @@ class Arm:
             c.resetJointState(self.body, f, self.fingers)
 
     def ik(self, target: np.ndarray, rng: np.random.Generator, restarts: int = 6,
-           tolerance: tuple[float, float] = (0.004, 0.03), seed_q=None) -> np.ndarray | None:
-        """Joint values putting the grasp frame at ``target`` (world), or None.
+           tolerance: tuple[float, float] = IK_TOLERANCE, seed_q=None) -> np.ndarray | None:
+        """Joint values putting the grasp frame at ``target`` (world), or None: the best of
+        a few ``ik_solutions`` (the one nearest the seed when a seed is given)."""
+        sols = self.ik_solutions(target, rng, seeds=max(8, 3 * restarts), seed_q=seed_q,
+                                 tolerance=tolerance, want=3)
+        return sols[0] if sols else None
 
-        PyBullet's damped least squares with the joint limits as null space; restarts begin
-        from the seed, the reaching posture ``READY``, then alternately anywhere in the joint
-        limits and near ``READY`` (drawn from ``rng``). A solution is accepted only when the
-        numpy chain confirms it within ``tolerance`` (metres, radians).
-        """
+    def _ik_pybullet(self, target: np.ndarray, starts: np.ndarray,
+                     tolerance: tuple[float, float]) -> np.ndarray | None:
+        """PyBullet's damped least squares (joint limits as null space) from ``starts``,
+        accepted when the numpy chain confirms it within ``tolerance``."""
         c = self.client
         pos, quat = tf.to_pos_quat(target)
         lower, upper = self.chain.lower, self.chain.upper
         ranges = upper - lower
-        self.sync()
-        best = None
-        for attempt in range(restarts):
-            if attempt == 0:
-                start = np.array(seed_q if seed_q is not None else self.q)
-            elif attempt == 1:
-                start = np.array(READY)
-            elif attempt % 2 == 0:
-                start = rng.uniform(lower + 0.1 * ranges, upper - 0.1 * ranges)
-            else:
-                # Near the reaching posture: elbow up, solutions a robot would choose.
-                start = np.clip(np.array(READY) + rng.normal(0.0, 0.5, ARM_JOINTS), lower, upper)
+        found = None
+        for start in starts:
             for j in range(ARM_JOINTS):
                 c.resetJointState(self.body, j, float(start[j]))
             sol = c.calculateInverseKinematics(
@@ -409,13 +462,56 @@ class Arm:
                 residualThreshold=1e-5)
             q = np.clip(np.array(sol[:ARM_JOINTS]), lower, upper)
             reached = self.grasp_pose(q)
-            dp = float(np.linalg.norm(reached[:3, 3] - target[:3, 3]))
-            dr = tf.rotation_angle(reached[:3, :3].T @ target[:3, :3])
-            if dp <= tolerance[0] and dr <= tolerance[1]:
-                best = q
+            if float(np.linalg.norm(reached[:3, 3] - target[:3, 3])) <= tolerance[0] and \
+                    tf.rotation_angle(reached[:3, :3].T @ target[:3, :3]) <= tolerance[1]:
+                found = q
                 break
         self.sync()
-        return best
+        return found
+
+    def ik_solutions(self, target: np.ndarray, rng: np.random.Generator, seeds: int = 24,
+                     seed_q=None, tolerance: tuple[float, float] = IK_TOLERANCE,
+                     iterations: int = 60, want: int = 8) -> list[np.ndarray]:
+        """Distinct joint values putting the grasp frame at ``target`` (world).
+
+        Damped least squares on the numpy chain, run from ``seeds`` starts at once (one batch
+        of forward kinematics per iteration, stopping once ``want`` have converged): the
+        seed (or the current q), the reaching
+        posture ``READY``, then starts near ``READY`` and anywhere in the joint limits (drawn
+        from ``rng``). Many starts matter more than a clever solver: reaches into a shelf have
+        few solutions, in small pockets of the joint space. Solutions are ordered by distance
+        to the seed when there is one (consecutive poses of a straight move stay close),
+        else by how far they keep from the joint limits.
+        """
+        chain = self.chain
+        lower, upper = chain.lower, chain.upper
+        ranges = upper - lower
+        goal = tf.invert(self.mount) @ target
+        first = np.array(seed_q if seed_q is not None else self.q, float)
+        n_near = (seeds - 2) // 2
+        starts = [np.clip(first, lower, upper)[None], np.array(READY)[None],
+                  np.clip(np.array(READY) + rng.normal(0.0, 0.6, (n_near, ARM_JOINTS)),
+                          lower, upper),
+                  rng.uniform(lower + 0.05 * ranges, upper - 0.05 * ranges,
+                              (seeds - 2 - n_near, ARM_JOINTS))]
+        q = np.concatenate(starts)
+        solved = _dls(chain, q, goal, lower, upper, tolerance, iterations, want)
+        if not len(solved):
+            # Near an interior singularity the batch can stall: PyBullet's solver, polished.
+            polished = self._ik_pybullet(target, q[:4], tolerance)
+            if polished is None:
+                return []
+            solved = polished[None]
+        if seed_q is not None:
+            order = np.argsort(np.max(np.abs(solved - first), axis=1))
+        else:
+            margin = np.minimum(solved - lower, upper - solved) / ranges
+            order = np.argsort(-margin.min(axis=1))
+        out: list[np.ndarray] = []
+        for k in order:
+            if all(float(np.max(np.abs(solved[k] - o))) > 0.1 for o in out):
+                out.append(solved[k])
+        return out
 
 
 class MobileManipulator:

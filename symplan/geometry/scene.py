@@ -29,7 +29,7 @@ from pybullet_utils.bullet_client import BulletClient
 from symplan.errors import SymplanError
 from symplan.geometry import collision as col
 from symplan.geometry import transforms as tf
-from symplan.geometry.furniture import INSET, FurnitureModel, Region, furniture_model
+from symplan.geometry.furniture import DOOR, INSET, STILE, FurnitureModel, Region, furniture_model
 from symplan.geometry.shapes import ItemShape, Part, item_shape, visual_arrays
 from symplan.world.placement import slot_position
 from symplan.world.scene import Furniture, Scene
@@ -603,9 +603,14 @@ def _place_items(geo: GeometricScene, state: WorldState, rng: np.random.Generato
     scene = geo.scene
     classes = dict(state.items)
     held = {item: hand for hand, item in state.held().items()}
-    # Items in slot order per holder, so the symbolic grid fills the way placement filled it.
+    # Per holder, the largest footprint first (what packs), then in slot order.
+    def footprint(i: str) -> float:
+        size = scene.catalogue[classes[i]].size
+        return -float(size[0] * size[1])
+
     order = sorted((i for i, _ in state.items if i not in held),
-                   key=lambda i: (state.holder_of(i) or "", state.slots.get(i, 0), i))
+                   key=lambda i: (state.holder_of(i) or "", footprint(i),
+                                  state.slots.get(i, 0), i))
     for item in order:
         holder = state.holder_of(item)
         relation = state.relation_of(item) or "on"
@@ -614,6 +619,8 @@ def _place_items(geo: GeometricScene, state: WorldState, rng: np.random.Generato
         piece = scene.piece(holder)
         hint = slot_position(piece, state.slots.get(item, 0), shape.size, relation)
         pose = find_spot(geo, holder, relation, shape, rng, hint=hint)
+        if pose is None:  # a crowded shelf: look harder before giving up
+            pose = find_spot(geo, holder, relation, shape, rng, tries=400)
         if pose is None:
             raise GeometryError(f"cannot place {item} {relation} {holder} in scene "
                                 f"{scene.index}: no collision-free spot is left")
@@ -666,6 +673,18 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
                 continue
             spots.append((region.center[0] + float(rng.uniform(-rx, rx)),
                           region.center[1] + float(rng.uniform(-ry, ry)), yaw))
+        if relation == "inside":
+            # Reachable first: a spot with a free lane to the front, blocking no other
+            # item's lane, front-most first (a hand reaches in from the front).
+            inside = _level_footprints(geo, holder, region)
+            # An open leaf stands at each hinge, a stile's width inside the side wall.
+            jamb = STILE + DOOR if geo.models[holder].leaves else 0.0
+            # Among equals the symbolic slot comes first.
+            hinted = len(spots) and hint_local is not None and idx == 0
+            keyed = [((not _lane_free(sp, shape, region, inside, jamb),
+                       0 if (hinted and k == 0) else 1, -round(sp[0] / 0.05)), k, sp)
+                     for k, sp in enumerate(spots)]
+            spots = [sp for _key, _k, sp in sorted(keyed)]
         for x, y, yaw in spots:
             hx, hy = _half_footprint(shape, yaw)
             if abs(x - region.center[0]) > region.half[0] - hx + 1e-9 \
@@ -678,6 +697,50 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
                 continue
             return pose
     return _stack_spot(geo, holder, relation, shape, accept)
+
+
+LANE = 0.2  # metres: the width a hand needs to reach an item from the front of a shelf
+
+
+def _level_footprints(geo: GeometricScene, holder: str, region: Region
+                      ) -> list[tuple[float, float, float, float]]:
+    """(x_lo, x_hi, y_lo, y_hi) in the holder's frame of the items standing on ``region``."""
+    inv = tf.invert(geo.frames[holder])
+    out = []
+    for item, pose in geo.item_poses.items():
+        if item not in geo.in_world:
+            continue
+        local = inv @ pose
+        bottom = local[2, 3] - geo.shapes[item].half_height
+        if abs(bottom - region.center[2]) > 0.05 or \
+                abs(local[0, 3] - region.center[0]) > region.half[0] + 0.05 or \
+                abs(local[1, 3] - region.center[1]) > region.half[1] + 0.05:
+            continue
+        yaw = math.atan2(local[1, 0], local[0, 0])
+        hx, hy = _half_footprint(geo.shapes[item], yaw)
+        out.append((local[0, 3] - hx, local[0, 3] + hx, local[1, 3] - hy, local[1, 3] + hy))
+    return out
+
+
+def _lane_free(spot: tuple[float, float, float], shape: ItemShape, region: Region,
+               others: list[tuple[float, float, float, float]], jamb: float = 0.0) -> bool:
+    """Whether an item at ``spot`` has a lane ``LANE`` wide to the region's front edge that
+    no other item stands in, and stands in no other item's lane."""
+    x, y, yaw = spot
+    hx, hy = _half_footprint(shape, yaw)
+    front = region.center[0] + region.half[0] + 0.1
+    half_lane = max(hy, LANE / 2)
+    if abs(y - region.center[1]) > region.half[1] - half_lane - jamb:
+        return False  # the hand would not fit between the item and a side wall
+    for x_lo, x_hi, y_lo, y_hi in others:
+        # The other item in this item's lane (in front of it).
+        if x_hi > x - hx and y_hi > y - half_lane and y_lo < y + half_lane:
+            return False
+        # This item in the other's lane (in front of it).
+        oy, ohalf = (y_lo + y_hi) / 2, max((y_hi - y_lo) / 2, LANE / 2)
+        if x + hx > x_lo and y + hy > oy - ohalf and y - hy < oy + ohalf and x + hx < front:
+            return False
+    return True
 
 
 STACKABLE = ("disc", "box", "tray", "cushion")

@@ -24,6 +24,7 @@ import trimesh
 from symplan.geometry import transforms as tf
 
 MAX_GRASP_WIDTH = 0.075  # the Panda gripper opens to 0.08 m; keep 5 mm to spare
+HAND_HALF_THICKNESS = 0.032  # the Panda hand's hull, either side of the fingers' plane
 GRIPPABLE = 0.07  # what a round or boxy item is narrowed to when its box is wider
 NARROW_UP_TO = 0.11  # boxes at most this wide across are narrowed; wider ones get a seam
 SEAM = 0.01  # thickness of the pinchable seam / lip of items too wide to grasp whole
@@ -219,7 +220,11 @@ def item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
         hb = 0.6 * sz
         parts = [cylinder(0.85 * r, hb, at=(0, 0, bottom + hb / 2), color=(0.9, 0.85, 0.75, 1)),
                  sphere(min(r, (sz - hb) * 1.2), at=(0, 0, bottom + hb), color=color)]
-        grasps = _side_grasps(1.7 * r, bottom + hb / 2)
+        # High enough on the paper cup that the hand (3.2 cm either side of the grasp point
+        # across the fingers' plane) clears the surface the cupcake stands on.
+        grasps = _side_grasps(1.7 * r, min(bottom + max(hb / 2, HAND_HALF_THICKNESS + 0.006),
+                                           bottom + hb)) + \
+            _top_grasps(1.7 * r, bottom + hb, depth=hb / 2)  # fingers around the cup
     elif family == "mug":
         r = min(sy / 2, (sx - 0.03) / 2)
         cx = -sx / 2 + r
@@ -238,13 +243,20 @@ def item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
         grasps = _side_grasps(0.012, bottom + foot + 0.6 * stem) + \
             _side_grasps(2 * r, sz / 2 - bowl / 2)
     elif family == "fork":
+        # The handle rises off the table (a real fork's handle is bent up), resting on the
+        # head and on a knuckle at its end: fingers closing on it from above stay clear of
+        # the surface (the hand's hull reaches 7 mm past the grasp point).
         handle = 0.6 * sx
-        parts = [box(handle, 0.35 * sy, 0.5 * sz, at=(-sx / 2 + handle / 2, 0, bottom + sz / 4),
+        hz = bottom + 0.75 * sz  # the raised handle's centre
+        parts = [box(handle, 0.35 * sy, 0.5 * sz, at=(-sx / 2 + handle / 2, 0, hz), color=color),
+                 box(0.015, 0.35 * sy, 0.5 * sz, at=(-sx / 2 + 0.0075, 0, bottom + sz / 4),
                      color=color),
                  box(sx - handle, sy, 0.3 * sz, at=(sx / 2 - (sx - handle) / 2, 0,
-                                                     bottom + 0.15 * sz), color=color)]
-        grasps = _top_axis_grasps(0.35 * sy, (-sx / 2 + handle / 2, 0, bottom + sz / 4)) + \
-            _flat_grasps(handle, 0.35 * sy, 0.5 * sz, (-sx / 2 + handle / 2, 0, bottom + sz / 4))
+                                                     bottom + 0.15 * sz), color=color),
+                 box(0.02, 0.35 * sy, 0.5 * sz, at=(sx / 2 - (sx - handle) - 0.01, 0,
+                                                    bottom + sz / 2), color=color)]
+        grasps = _top_axis_grasps(0.35 * sy, (-sx / 2 + handle / 2, 0, hz)) + \
+            _flat_grasps(handle, 0.35 * sy, 0.5 * sz, (-sx / 2 + handle / 2, 0, hz))
     elif family == "sphere":
         r = min(0.9 * min(size), GRIPPABLE) / 2
         parts = [sphere(r, at=(0, 0, bottom + r), color=color)]
@@ -253,7 +265,9 @@ def item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
         r = min(sy, sz) / 2
         parts = [cylinder(r, sx, rotation=tf.rot_y(math.pi / 2), at=(0, 0, bottom + r),
                           color=color)]
-        grasps = _top_axis_grasps(2 * r, (0, 0, bottom + r)) + \
+        # Fingers from above close at least 14 mm over the surface (the hand's hull reaches
+        # 7 mm past the grasp point): above the axis of a thin rod.
+        grasps = _top_axis_grasps(2 * r, (0, 0, bottom + min(max(r, 0.014), 1.8 * r))) + \
             _flat_grasps(sx, 2 * r, 2 * r, (0, 0, bottom + r))
     elif family == "tray":
         inset = 0.025

@@ -84,9 +84,13 @@ class RelaxedExploration:
     def __init__(self, task: Task) -> None:
         self.task = task
         n = self.num_facts = len(task.facts)
+        # Per task operator: its preconditions, sorted and without repeats (the regression
+        # planner's tables reuse them), and its cost, for relaxed plan extraction.
+        self.op_pre = [tuple(sorted(set(op.pre))) for op in task.operators]
+        self.op_cost = [op.cost for op in task.operators]
         merged: dict[tuple[tuple[int, ...], int], dict[int, int]] = {}
         for index, op in enumerate(task.operators):
-            effects = merged.setdefault((tuple(sorted(set(op.pre))), op.cost), {})
+            effects = merged.setdefault((self.op_pre[index], op.cost), {})
             for g in op.add:
                 effects.setdefault(g, index)
         pres = list(merged)
@@ -116,9 +120,6 @@ class RelaxedExploration:
             self.unary_effects.append(tuple((c, tuple(e)) for c, e in sorted(pools.items())))
         self.counted_ops = [tuple(x) for x in counted]
         self.free_ops = tuple(i for i, (p, _) in enumerate(pres) if not p)
-        # Per task operator, for relaxed plan extraction.
-        self.op_pre = [tuple(sorted(set(op.pre))) for op in task.operators]
-        self.op_cost = [op.cost for op in task.operators]
         # Facts whose cost the goal needs; the exploration stops once all of them are settled.
         relevant = set(task.goal)
         for g in task.goal_groups:
@@ -337,8 +338,11 @@ def make_heuristic(name: str, task: Task) -> Heuristic:
         raise ValueError(f"unknown heuristic {name!r}; expected one of {known}") from None
 
 
-def fact_costs(task: Task, state: int, additive: bool) -> list[float]:
+def fact_costs(task: Task, state: int, additive: bool,
+               exploration: RelaxedExploration | None = None) -> list[float]:
     """Every fact's relaxed cost from ``state`` (hadd if ``additive``, else hmax; ``inf`` if
-    unreachable), computed to the fixpoint. The regression planner's one forward computation."""
-    cost, _ = RelaxedExploration(task).explore(state, additive, stop_early=False)
+    unreachable), computed to the fixpoint. The regression planner's one forward computation.
+    ``exploration``: the task's tables, if the caller has them already."""
+    exploration = exploration or RelaxedExploration(task)
+    cost, _ = exploration.explore(state, additive, stop_early=False)
     return [INF if c >= _UNREACHED else c for c in cost]

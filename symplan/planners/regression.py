@@ -38,7 +38,7 @@ from dataclasses import replace
 from itertools import count
 
 from symplan.planners.base import Planner, plan_result
-from symplan.planners.heuristics import INF, fact_costs, state_facts
+from symplan.planners.heuristics import INF, RelaxedExploration, fact_costs, state_facts
 from symplan.planners.result import SearchResult, SearchStats, Status
 from symplan.task import Task, mask_of
 
@@ -276,7 +276,8 @@ class RegressionSpace:
         self.additive = additive
         n = self.num_facts = len(task.facts)
         self.init = task.init
-        costs = fact_costs(task, task.init, additive)
+        exploration = RelaxedExploration(task)
+        costs = fact_costs(task, task.init, additive, exploration)
         self.cost = costs
         self.unreachable = mask_of(f for f in range(n) if costs[f] == INF)
         if reachable is not None:
@@ -293,24 +294,27 @@ class RegressionSpace:
         # Per fact: (kill mask, operator) for the operators adding (deleting) it.
         achievers: list[list[tuple[int, int]]] = [[] for _ in range(n)]
         deleters: list[list[tuple[int, int]]] = [[] for _ in range(n)]
-        for i, op in enumerate(task.operators):
-            pre = tuple(sorted(set(op.pre)))
+        unreachable = self.unreachable
+        op_data = self.op_data
+        for i, (op, pre) in enumerate(zip(task.operators, exploration.op_pre, strict=True)):
             mutex_pre = 0
             for f in pre:
                 mutex_pre |= mutex[f]
-            if (op.pre_mask & self.unreachable or op.pre_mask & mutex_pre
-                    or op.pre_mask & op.neg_mask):
-                self.op_data.append(None)
+            pre_mask = op.pre_mask
+            if pre_mask & unreachable or pre_mask & mutex_pre or pre_mask & op.neg_mask:
+                op_data.append(None)
                 continue
-            self.op_data.append((op.add_mask, op.del_mask, op.pre_mask, op.neg_mask, op.cost,
-                                 pre, tuple(sorted(set(op.add)))))
+            add = set(op.add)
+            op_data.append((op.add_mask, op.del_mask, pre_mask, op.neg_mask, op.cost, pre,
+                            tuple(sorted(add))))
             # Regressing P through the operator is impossible iff P meets this mask: it deletes
             # a fact of P, or a precondition is mutex with a fact of P the operator leaves alone.
             kill = op.del_mask | (mutex_pre & ~op.add_mask)
-            for f in set(op.add):
-                achievers[f].append((kill, i))
-            for f in state_facts(op.del_mask):
-                deleters[f].append((kill, i))
+            entry = (kill, i)
+            for f in add:
+                achievers[f].append(entry)
+            for f in set(op.delete).difference(add):
+                deleters[f].append(entry)
         self.achievers = [tuple(a) for a in achievers]
         self.deleters = [tuple(d) for d in deleters]
         # hmax of a set is its highest fact level: walk the levels from the top.

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -79,9 +80,9 @@ def _states_of(world: HouseholdWorld, state: WorldState, fid: str) -> tuple[str,
     return world.observe(state).node(fid).states
 
 
-@dataclass(frozen=True)
-class Known:
-    """A place an item was seen at: ``holder`` and ``relation`` ("on"/"inside"), or a hand."""
+class Known(NamedTuple):
+    """A place an item was seen at: ``holder`` and ``relation`` ("on"/"inside"), or a hand.
+    (A named tuple: the belief builds and compares these for every item in view, every step.)"""
 
     holder: str | None
     relation: str | None = None
@@ -285,12 +286,15 @@ class Belief:
             if self.known.get(item) != place:
                 self.known[item] = place
                 change.items.add(item)
+        if looked_into:
+            opened = set(looked_into)
+            gone = [item for item, place in self.known.items()
+                    if place.holder in opened and item not in seen_at]
+            for item in gone:
+                del self.known[item]  # it was here and is not: it moved unseen
+                change.items.add(item)
         for fid in looked_into:
             k = self._holder_index[fid]
-            for item, place in list(self.known.items()):
-                if place.holder == fid and item not in seen_at:
-                    del self.known[item]  # it was here and is not: it moved unseen
-                    change.items.add(item)
             if not self.ruled_out[k]:
                 self.ruled_out[k] = True
                 change.ruled_out.add(fid)

@@ -35,7 +35,7 @@ from symplan.grounding import ground
 from symplan.pddl.model import Atom, CountGoal, GoalItem, Literal, Problem, TypedName
 from symplan.planners import get_planner
 from symplan.planners.base import Planner
-from symplan.task import GoalGroup, Operator, Task
+from symplan.task import GoalGroup, Task
 from symplan.world.belief import DEFAULT_ABNORMAL_WEIGHT, Belief, furniture_configurations
 from symplan.world.goals import Goal
 from symplan.world.observation import Observation
@@ -195,6 +195,11 @@ class Universe:
         self.partners: dict[int, list[int]] = {}
         for a, b in self.task.mutexes:
             self.partners.setdefault(a, []).append(b)
+        # The mutex groups each fact is in: a cut visits only the groups of its own facts.
+        self.groups_of: dict[int, list[int]] = {}
+        for g, group in enumerate(self.task.mutex_groups):
+            for f in group:
+                self.groups_of.setdefault(f, []).append(g)
         self.constant = {str(a) for a in init}  # may be folded away when nothing changes them
         self.static = world.static_predicates
         # Operators by an item they move, or (those that move none) by a place they name:
@@ -238,18 +243,16 @@ class Universe:
         order = sorted(used)
         new = {old: n for n, old in enumerate(order)}
         names = self.task.facts
-        renumber = new.__getitem__
-        operators = tuple(
-            Operator(op.name, tuple(map(renumber, op.pre)), tuple(map(renumber, op.neg_pre)),
-                     tuple(map(renumber, op.add)), tuple(map(renumber, op.delete)), op.cost)
-            for op in (ops[k] for k in chosen))
+        operators = tuple([ops[k].renumbered(new) for k in chosen])
         groups = tuple(
             GoalGroup(p.count, tuple((new[i],) for _, i in opts), tuple(item for item, _ in opts),
                       f"(at-least {p.count} (?x - {p.cls}) ({p.relation} ?x {p.target}))")
             for p, opts in group_parts)
         mutex_groups = []
-        for group in self.task.mutex_groups:
-            part = tuple([new[f] for f in group if f in new])
+        all_groups = self.task.mutex_groups
+        groups_of = self.groups_of
+        for g in sorted({g for f in order for g in groups_of.get(f, ())}):
+            part = tuple([new[f] for f in all_groups[g] if f in new])
             if len(part) > 1:
                 mutex_groups.append(part)
         partners = self.partners

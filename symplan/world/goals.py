@@ -195,38 +195,54 @@ def sample_goal(pool: Sequence[GoalPredicate], rng: np.random.Generator,
 
     ``available`` maps item classes to how many the scene holds and ``room`` target classes to
     how many items they can take (``present``: the furniture classes the scene has); the
-    multiplicities drawn for one item class (or one target)
-    never add up to more. A goal for which ``satisfied`` (better: "reject") returns True, such
-    as one that already holds in the initial state, is redrawn. Deterministic in ``rng``.
+    multiplicities drawn for one item class (or one target) never add up to more. A goal for
+    which ``satisfied`` (better: "reject") returns True, such as one that already holds in the
+    initial state or whose plan is too long, is redrawn. Deterministic in ``rng``.
+
+    The number of predicates is drawn first, uniformly, and a rejected goal is redrawn with
+    that same number (other predicates, other multiplicities): redrawing the number as well
+    would let the rejections (which hit large goals more often) skew the sizes toward small
+    goals. Only when ``tries`` draws of one size all fail (the scene cannot hold that many) is
+    the size drawn again.
     """
     lo, hi = predicates
     for _ in range(tries):
         want = int(rng.integers(lo, hi + 1))
-        order = rng.permutation(len(pool))
-        used_items: dict[str, int] = {}
-        used_room: dict[str, int] = {}
-        chosen: list[GoalPredicate] = []
-        for idx in order:
-            if len(chosen) == want:
-                break
-            pred = pool[int(idx)]
-            if pred.relation in STATE_RELATIONS:
-                if pred.args[0] in present:
-                    chosen.append(pred)
+        for _ in range(tries):
+            chosen = _draw_predicates(pool, rng, want, multiplicity, available, room, present)
+            if len(chosen) < want:
                 continue
-            item, target = pred.args
-            m = int(rng.integers(multiplicity[0], multiplicity[1] + 1))
-            m = min(m, available.get(item, 0) - used_items.get(item, 0),
-                    room.get(target, 0) - used_room.get(target, 0))
-            if m < 1:
-                continue
-            used_items[item] = used_items.get(item, 0) + m
-            used_room[target] = used_room.get(target, 0) + m
-            chosen.append(GoalPredicate(pred.relation, pred.args, m))
-        if len(chosen) < lo:
-            continue
-        goal = Goal(tuple(chosen))
-        if satisfied is None or not satisfied(goal):
-            return goal
+            goal = Goal(tuple(chosen))
+            if satisfied is None or not satisfied(goal):
+                return goal
     raise InputError(f"cannot draw a goal of {lo}-{hi} predicates that this scene can satisfy "
-                     f"and that is not rejected (after {tries} tries)")
+                     f"and that is not rejected (after {tries} tries per size)")
+
+
+def _draw_predicates(pool: Sequence[GoalPredicate], rng: np.random.Generator, want: int,
+                     multiplicity: tuple[int, int], available: Mapping[str, int],
+                     room: Mapping[str, int], present: set[str]) -> list[GoalPredicate]:
+    """Up to ``want`` distinct pool predicates in random order, with random multiplicities
+    clipped to what the scene has room and items for (fewer if the pool runs out)."""
+    order = rng.permutation(len(pool))
+    used_items: dict[str, int] = {}
+    used_room: dict[str, int] = {}
+    chosen: list[GoalPredicate] = []
+    for idx in order:
+        if len(chosen) == want:
+            break
+        pred = pool[int(idx)]
+        if pred.relation in STATE_RELATIONS:
+            if pred.args[0] in present:
+                chosen.append(pred)
+            continue
+        item, target = pred.args
+        m = int(rng.integers(multiplicity[0], multiplicity[1] + 1))
+        m = min(m, available.get(item, 0) - used_items.get(item, 0),
+                room.get(target, 0) - used_room.get(target, 0))
+        if m < 1:
+            continue
+        used_items[item] = used_items.get(item, 0) + m
+        used_room[target] = used_room.get(target, 0) + m
+        chosen.append(GoalPredicate(pred.relation, pred.args, m))
+    return chosen

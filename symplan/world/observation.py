@@ -10,6 +10,7 @@ surface), ``CLOSE`` (the agent and what it stands at, and the items there), ``HO
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 AGENT_ID = "agent"
 AGENT_CLASS = "character"
@@ -25,12 +26,26 @@ class Node:
     size: tuple[float, float, float]
     yaw: float = 0.0
 
+    @cached_property
+    def fields(self) -> tuple:
+        """The fields as plain values in ``to_dict`` order (floats, tuples for lists), made
+        once per node: the world reuses node objects, and a tuple of plain values is what a
+        Parquet struct column takes without the garbage collector ever having to track it."""
+        return (self.id, self.class_name, self.category, tuple(self.states),
+                tuple(float(v) for v in self.center), tuple(float(v) for v in self.size),
+                float(self.yaw))
+
 
 @dataclass(frozen=True)
 class Edge:
     source: str
     relation: str  # INSIDE, ON, CLOSE, HOLDS_RH, HOLDS_LH
     target: str
+
+    @cached_property
+    def fields(self) -> tuple[str, str, str]:
+        """(source, relation, target), made once per edge object (see ``Node.fields``)."""
+        return (self.source, self.relation, self.target)
 
 
 @dataclass(frozen=True)

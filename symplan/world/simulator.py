@@ -35,6 +35,7 @@ VISIBLE_ARGS = {"walk": 1, "grab": 1, "putin": 2, "putback": 2, "open": 1, "clos
                 "switchon": 1, "switchoff": 1}
 AGENT_SIZE = (0.5, 0.5, 1.8)
 NODE_CACHE = 100_000  # observation nodes kept per world (rebuilt from scratch beyond)
+ACTION_CACHE = 100_000  # parsed and bound actions kept per world
 
 
 class InfeasibleAction(SymplanError):
@@ -170,7 +171,12 @@ class HouseholdWorld:
         self._room_ids = frozenset(r.id for r in scene.rooms)
         self._furniture_of_room = {r.id: tuple(f for f in scene.furniture if f.room == r.id)
                                    for r in scene.rooms}
+        self._furniture_ids_of_room = {r: frozenset(f.id for f in pieces)
+                                       for r, pieces in self._furniture_of_room.items()}
         self._node_cache: dict[tuple, Node] = {}
+        self._edge_cache: dict[tuple, Edge] = {}
+        self._parsed: dict[str | tuple, GroundAction] = {}
+        self._grounded: dict[GroundAction, tuple] = {}
 
     # ----------------------------------------------------------------- states
     def initial_state(self, seed: int | np.random.Generator = 0, mode: str = "normal",
@@ -219,7 +225,7 @@ class HouseholdWorld:
         it is on or in); grab I: from I's holder, with the first free hand (right, then left);
         putin/putback I H: with the hand that holds I. A full action is returned unchanged.
         """
-        act = parse_action(action)
+        act = self._parse(action)
         verb, args = act[0], list(act[1:])
         schema = self._schemas.get(verb)
         if schema is None:
@@ -259,26 +265,60 @@ class HouseholdWorld:
             return (verb, item, args[1], hands[0])
         return act
 
+    def _parse(self, action: str | Sequence[str]) -> GroundAction:
+        """``parse_action``, remembered for action texts and tuples (plans repeat the same
+        few)."""
+        if not isinstance(action, (str, tuple)):
+            return parse_action(action)
+        act = self._parsed.get(action)
+        if act is None:
+            if len(self._parsed) > ACTION_CACHE:
+                self._parsed.clear()
+            act = self._parsed[action] = parse_action(action)
+        return act
+
+    def _ground(self, act: GroundAction) -> tuple | None:
+        """(schema, preconditions as (fact, positive), deleted facts, added facts) of a full
+        action, bound once per action; None for an unknown verb or a wrong argument count."""
+        ground = self._grounded.get(act)
+        if ground is None:
+            schema = self._schemas.get(act[0])
+            args = act[1:]
+            if schema is None or len(args) != len(schema.params):
+                return None
+            ground = (schema,
+                      tuple(((p, *_bind(sp, args)), positive) for p, sp, positive in schema.pre),
+                      frozenset((p, *_bind(sp, args)) for p, sp in schema.delete),
+                      frozenset((p, *_bind(sp, args)) for p, sp in schema.add))
+            if len(self._grounded) > ACTION_CACHE:
+                self._grounded.clear()
+            self._grounded[act] = ground
+        return ground
+
     def why_not(self, state: WorldState, action: str | Sequence[str]) -> str | None:
         """None if the full action is applicable, else the reason it is not."""
-        act = parse_action(action)
-        schema = self._schemas.get(act[0])
-        if schema is None:
-            return f"unknown action '{act[0]}'"
-        args = act[1:]
-        if len(args) != len(schema.params):
+        act = self._parse(action)
+        return self._why_not(state, act, self._ground(act))
+
+    def _why_not(self, state: WorldState, act: GroundAction, ground: tuple | None) -> str | None:
+        if ground is None:
+            schema = self._schemas.get(act[0])
+            if schema is None:
+                return f"unknown action '{act[0]}'"
             return (f"{act[0]} takes {len(schema.params)} arguments "
-                    f"({' '.join(schema.params)}), got {len(args)}")
+                    f"({' '.join(schema.params)}), got {len(act) - 1}")
+        schema, pre = ground[0], ground[1]
         types = self.object_types(state)
-        for arg, wanted in zip(args, schema.types, strict=True):
+        ancestors = self._ancestors
+        for arg, wanted in zip(act[1:], schema.types, strict=True):
             have = types.get(arg)
             if have is None:
                 return f"there is no object '{arg}'"
-            if wanted not in self._ancestors.get(have, {have, "object"}):
+            if wanted not in ancestors.get(have, {have, "object"}):
                 return f"{arg} is a {have}, not a {wanted}"
-        for pred, spec, positive in schema.pre:
-            fact = (pred, *_bind(spec, args))
-            if self.holds(state, fact) != positive:
+        facts, statics = state.facts, self.statics
+        for fact, positive in pre:
+            if (fact in facts or fact in statics) != positive:
                 return self._reason(state, act[0], fact, positive)
         return None
 
@@ -289,13 +329,11 @@ class HouseholdWorld:
         completed first (see ``complete``).
         """
         act = self.complete(state, action)
-        reason = self.why_not(state, act)
+        ground = self._ground(act)
+        reason = self._why_not(state, act, ground)
         if reason is not None:
             raise InfeasibleAction(act, reason)
-        schema = self._schemas[act[0]]
-        args = act[1:]
-        deleted = {(p, *_bind(s, args)) for p, s in schema.delete}
-        added = {(p, *_bind(s, args)) for p, s in schema.add}
+        _, _, deleted, added = ground
         facts = (state.facts - deleted) | added
         slots = dict(state.slots)
         for fact in deleted:
@@ -450,10 +488,10 @@ class HouseholdWorld:
         env asks after every step)."""
         classes = self.object_types(state)
         placed: dict[tuple[str, str, str | None], int] = {}
-        for f in state.facts:
-            if f[0] == "inside" or f[0] == "on":
-                key = (f[0], f[2], classes.get(f[1]))
-                placed[key] = placed.get(key, 0) + 1
+        _, where, relation, _ = state._index
+        for item, rel in relation.items():
+            key = (rel, where.get(item), classes.get(item))
+            placed[key] = placed.get(key, 0) + 1
         counts = []
         for pred in goal.predicates:
             target = self.target_of(pred)
@@ -550,16 +588,20 @@ class HouseholdWorld:
         the held items and the agent."""
         room = self.agent_room(state)
         seen = set(self._room_ids)
-        here = {f.id for f in self._furniture_of_room.get(room, ())}
-        seen |= here
-        facts = state.facts
-        for f in facts:
-            if f[0] == "in" and f[2] in here and ("closed", f[2]) not in facts:
-                seen.add(f[1])
-            elif f[0] == "holding":
-                seen.add(f[2])
+        seen.update(f.id for f in self._furniture_of_room.get(room, ()))
+        seen.update(self._visible_items(state, room))
         seen.add(AGENT_ID)
         return seen
+
+    def _visible_items(self, state: WorldState, room: str) -> set[str]:
+        """The items in ``room`` not inside a closed container, and the held ones."""
+        _, where, _, held = state._index
+        here = self._furniture_ids_of_room.get(room, frozenset())
+        facts = state.facts
+        shut = {h for h in here if ("closed", h) in facts}
+        items = {i for i, h in where.items() if h in here and h not in shut}
+        items.update(held.values())
+        return items
 
     def _room_node(self, r) -> Node:
         w, d = r.max[0] - r.min[0], r.max[1] - r.min[1]
@@ -574,58 +616,88 @@ class HouseholdWorld:
             node = self._node_cache[key] = build()
         return node
 
+    def _edge(self, source: str, relation: str, target: str) -> Edge:
+        """The one ``Edge`` object for these fields (edges repeat from step to step, and a
+        dict look-up costs a fraction of building a frozen dataclass)."""
+        key = (source, relation, target)
+        edge = self._edge_cache.get(key)
+        if edge is None:
+            if len(self._edge_cache) > NODE_CACHE:
+                self._edge_cache.clear()
+            edge = self._edge_cache[key] = Edge(source, relation, target)
+        return edge
+
     def observe(self, state: WorldState) -> Observation:
-        room = self.agent_room(state)
         place = state.agent_place()
-        seen = self.visible(state)
+        room = place if place in self._room_ids else self.scene.piece(place).room
         types = self.object_types(state)
         catalogue = self.catalogue
         scene = self.scene
+        facts = state.facts
+        cache = self._node_cache
+        edge = self._edge
         nodes: list[Node] = list(self._room_nodes)
-        for piece in scene.furniture:
-            if piece.id in seen:
-                states = self._states(state, piece.id)
-                nodes.append(self._cached_node(
-                    ("furniture", piece.id, states),
-                    lambda piece=piece, states=states: Node(
-                        piece.id, piece.cls.name, "furniture", states, piece.center,
-                        piece.size, piece.yaw)))
-        held = state.held()
-        items = sorted(i for i in seen if i in types and types[i] in catalogue
-                       and catalogue[types[i]].is_item)
-        where = [(item, state.holder_of(item)) for item in items]
+        for piece in self._furniture_of_room.get(room, ()):
+            pid = piece.id
+            cls = piece.cls
+            states = []
+            if cls.openable:
+                states.append("CLOSED" if ("closed", pid) in facts else "OPEN")
+            if cls.switchable:
+                states.append("ON" if ("switched-on", pid) in facts else "OFF")
+            states = tuple(states)
+            node = cache.get(("furniture", pid, states))
+            if node is None:
+                node = self._cached_node(("furniture", pid, states), lambda piece=piece,
+                                         states=states: Node(piece.id, piece.cls.name,
+                                                             "furniture", states, piece.center,
+                                                             piece.size, piece.yaw))
+            nodes.append(node)
+        _, where_of, relation_of, held = state._index
+        items = sorted(self._visible_items(state, room))
+        where = [(item, where_of.get(item)) for item in items]
+        slots = state.slots
         for item, holder in where:
             cls = catalogue[types[item]]
-            if holder is None:  # in a hand: placed by the agent's position, not cached
-                nodes.append(Node(item, cls.name, "item", (), self.item_position(state, item),
-                                  cls.size, 0.0))
+            if holder is None:  # in a hand: placed by the agent's position and the hand
+                hand = next(h for h, i in held.items() if i == item)
+                key = ("held", item, cls.name, place, hand)
+                node = cache.get(key)
+                if node is None:
+                    position = self.item_position(state, item)
+                    node = self._cached_node(key, lambda item=item, cls=cls, p=position: Node(
+                        item, cls.name, "item", (), p, cls.size, 0.0))
+                nodes.append(node)
                 continue
-            slot, rel = state.slots.get(item, 0), state.relation_of(item) or "on"
-            nodes.append(self._cached_node(
-                ("item", item, cls.name, holder, slot, rel),
-                lambda item=item, cls=cls, holder=holder, slot=slot, rel=rel: Node(
+            slot, rel = slots.get(item, 0), relation_of.get(item) or "on"
+            key = ("item", item, cls.name, holder, slot, rel)
+            node = cache.get(key)
+            if node is None:
+                node = self._cached_node(key, lambda item=item, cls=cls, holder=holder,
+                                         slot=slot, rel=rel: Node(
                     item, cls.name, "item", (),
                     slot_position(scene.piece(holder), slot, cls.size, rel), cls.size,
-                    scene.piece(holder).yaw)))
+                    scene.piece(holder).yaw))
+            nodes.append(node)
         x, y, _ = self.agent_position(state)
-        nodes.append(Node(AGENT_ID, AGENT_CLASS, "agent", (), (x, y, AGENT_SIZE[2] / 2),
-                          AGENT_SIZE))
-        edges: list[Edge] = [Edge(AGENT_ID, "INSIDE", room)]
+        nodes.append(self._cached_node(("agent", place), lambda: Node(
+            AGENT_ID, AGENT_CLASS, "agent", (), (x, y, AGENT_SIZE[2] / 2), AGENT_SIZE)))
+        edges: list[Edge] = [edge(AGENT_ID, "INSIDE", room)]
         for piece in self._furniture_of_room.get(room, ()):
-            edges.append(Edge(piece.id, "INSIDE", room))
+            edges.append(edge(piece.id, "INSIDE", room))
         for item, holder in where:
             if holder is None:
                 continue
-            edges.append(Edge(item, "INSIDE", room))
-            rel = state.relation_of(item)
-            edges.append(Edge(item, "INSIDE" if rel == "inside" else "ON", holder))
+            edges.append(edge(item, "INSIDE", room))
+            rel = relation_of.get(item)
+            edges.append(edge(item, "INSIDE" if rel == "inside" else "ON", holder))
         if place not in self._room_ids:
-            edges.append(Edge(AGENT_ID, "CLOSE", place))
+            edges.append(edge(AGENT_ID, "CLOSE", place))
             for item, holder in where:
                 if holder == place:
-                    edges.append(Edge(AGENT_ID, "CLOSE", item))
+                    edges.append(edge(AGENT_ID, "CLOSE", item))
         for hand, item in sorted(held.items()):
-            edges.append(Edge(AGENT_ID, "HOLDS_RH" if hand == HANDS[0] else "HOLDS_LH", item))
+            edges.append(edge(AGENT_ID, "HOLDS_RH" if hand == HANDS[0] else "HOLDS_LH", item))
         return Observation(room, place, tuple(nodes), tuple(edges))
 
     def _states(self, state: WorldState, piece_id: str) -> tuple[str, ...]:

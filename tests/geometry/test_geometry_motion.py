@@ -11,6 +11,7 @@ import textwrap
 import numpy as np
 import pytest
 
+from symplan.geometry import collision as col
 from symplan.geometry import transforms as tf
 from symplan.geometry.motion import (
     ArmChecker,
@@ -44,6 +45,45 @@ def test_resolution_fraction():
     assert resolution_fraction(0.02, 10.0) == pytest.approx(0.002)
     assert resolution_fraction(5.0, 1.0) == 1.0
     assert sorted(check_order(9)) == list(range(9)) and check_order(9)[0] == 8
+
+
+def _turned(angles: np.ndarray) -> np.ndarray:
+    c, s = np.cos(angles), np.sin(angles)
+    rot = np.zeros((len(angles), 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -s, s, c, 1.0
+    return rot
+
+
+def test_plane_test_agrees_with_the_3d_separating_axis_test():
+    """The base checker's four-axis test of upright boxes gives what the 15-axis test gives
+    (for pairs whose heights overlap), upside-down boxes included."""
+    rng = np.random.default_rng(0)
+    n = 20000
+    a, b = rng.uniform(-np.pi, np.pi, n), rng.uniform(-np.pi, np.pi, n)
+    ra, rb = _turned(a), _turned(b)
+    flipped = rng.random(n) < 0.3
+    rb[flipped] = rb[flipped] @ np.diag([1.0, -1.0, -1.0])
+    assert col.upright(rb).all() and not col.upright(rb @ tf.rot_x(0.3)[:3, :3]).any()
+    ca = np.c_[rng.uniform(-1, 1, (n, 2)), np.full(n, 0.5)]
+    cb = np.c_[rng.uniform(-1, 1, (n, 2)), rng.uniform(0.0, 1.0, n)]
+    ha, hb = np.broadcast_to([0.3, 0.31, 0.54], (n, 3)), rng.uniform(0.01, 0.6, (n, 3))
+    heights = np.abs(cb[:, 2] - ca[:, 2]) <= ha[:, 2] + hb[:, 2]
+    full = col.obb_overlap(ca, ra, ha, cb, rb, hb)
+    plane = col.rect_overlap(ca, np.cos(a), np.sin(a), ha, cb, rb, hb) & heights
+    assert 0.1 < full.mean() < 0.9 and np.array_equal(full, plane)
+
+
+def test_cropped_base_checker_is_exact_inside_its_window(kitchen):
+    geo, robot = kitchen
+    checker = BaseChecker(geo, robot)
+    rng = np.random.default_rng(2)
+    lo, hi = np.array([0.8, 0.8]), np.array([3.2, 2.4])
+    states = np.c_[rng.uniform(lo, hi, (400, 2)), rng.uniform(-np.pi, np.pi, 400)]
+    full = [checker.valid(*s) for s in states]
+    with checker.cropped(lo, hi):
+        assert len(checker.obstacles) < len(checker.all_boxes)
+        cropped = [checker.valid(*s) for s in states]
+    assert cropped == full and 0 < sum(full) < len(full)
 
 
 def test_base_path_is_collision_free_at_finer_resolution(kitchen):
@@ -120,6 +160,53 @@ def test_planning_is_deterministic_under_a_seed(kitchen):
         assert isinstance(result, MotionPath)
         paths.append(result.waypoints)
     assert np.array_equal(paths[0], paths[1])
+
+
+def _detour_goal(geo, robot, checker, planner, rng):
+    """A free arm goal that the straight line from the tuck cannot reach (so OMPL plans)."""
+    arm = robot.arms["left"]
+    for _ in range(200):
+        q = rng.uniform(arm.chain.lower, arm.chain.upper)
+        if checker.valid(q) and not checker.valid_batch(planner.arm_segment(arm.q, q)):
+            return q
+    raise AssertionError("no detour goal found")
+
+
+def test_arm_planning_is_deterministic_and_load_independent(kitchen):
+    """The same seed gives the same path, whatever the wall-clock limit: planning stops on a
+    budget of checked states, the time limit is only a safety net."""
+    geo, robot = kitchen
+    robot.set_base(*approach_poses(geo, robot, "fridge_1", np.random.default_rng(7), count=1)[0])
+    checker = ArmChecker(geo, robot, "left")
+    planner = MotionPlanner(MotionConfig(arm_step=0.05))
+    goal = _detour_goal(geo, robot, checker, planner, np.random.default_rng(5))
+    paths = []
+    for limit in (30.0, 60.0, 30.0):
+        config = MotionConfig(arm_step=0.05, time_limit=limit)
+        result = MotionPlanner(config).plan_arm(geo, robot, "left", goal,
+                                                np.random.default_rng(11), checker=checker)
+        assert isinstance(result, MotionPath) and result.planner == "RRTConnect"
+        paths.append(result.waypoints)
+    assert all(np.array_equal(paths[0], p) for p in paths[1:])
+    other = MotionPlanner(MotionConfig(arm_step=0.05)).plan_arm(
+        geo, robot, "left", goal, np.random.default_rng(12), checker=checker)
+    assert isinstance(other, MotionPath) and not np.array_equal(other.waypoints, paths[0])
+
+
+def test_budget_bounds_the_search(kitchen):
+    """A budget too small for the query: the planner gives up after it, and says so."""
+    geo, robot = kitchen
+    robot.set_base(*approach_poses(geo, robot, "fridge_1", np.random.default_rng(7), count=1)[0])
+    checker = ArmChecker(geo, robot, "left")
+    planner = MotionPlanner(MotionConfig(arm_step=0.05, max_checks=30, simplify=False))
+    goal = _detour_goal(geo, robot, checker, planner, np.random.default_rng(5))
+    before = checker.checks
+    result = planner.plan_arm(geo, robot, "left", goal, np.random.default_rng(0),
+                              checker=checker)
+    assert isinstance(result, MotionFailure), "solved in 30 checks: pick a harder query"
+    assert "30 checked states" in result.reason
+    # The condition is looked at between iterations: one extension may overshoot.
+    assert checker.checks - before < 30 + 400
 
 
 def test_bad_queries_fail_with_a_reason(kitchen):

@@ -51,7 +51,7 @@ def test_ik_reaches_and_refuses(robot):
     robot.set_base(0.0, 0.0, 0.3)
     robot.set_lift(0.3)
     arm = robot.arms["right"]
-    target = robot.base_pose() @ tf.make(tf.rot_y(np.pi / 2), (0.75, -0.17, 0.85))
+    target = robot.base_pose() @ tf.make(tf.rot_y(np.pi / 2), (0.75, -0.17, 0.75))
     q = arm.ik(target, rng, restarts=20)
     assert q is not None and arm.within_limits(q)
     reached = arm.grasp_pose(q)

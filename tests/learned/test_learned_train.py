@@ -12,6 +12,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
 
 from learned.evaluate import evaluate_run, rollout  # noqa: E402
+from learned.features import FeatureConfig  # noqa: E402
 from learned.metrics import EpisodeOutcome, summarise, summary_to_json  # noqa: E402
 from learned.policy import load_policy  # noqa: E402
 from learned.train import TrainConfig, train  # noqa: E402
@@ -55,13 +56,17 @@ def _log_rows(run):
                 for r in csv.DictReader(f)]
 
 
-def test_resume_gives_the_same_result_as_an_uninterrupted_run(tmp_path):
+# Shuffled steps, and batches of episode runs whose shared prefix GPT-2 computes once.
+@pytest.mark.parametrize("packing", [{}, {"episode_chunk": 3, "features": FeatureConfig(
+    history_mode="blocks", history_window=6)}], ids=["steps", "episode-runs"])
+def test_resume_gives_the_same_result_as_an_uninterrupted_run(tmp_path, packing):
     data = toyworld.write_dataset(tmp_path / "data", episodes=5, shards=2, row_group_rows=8)
 
     def config(out, **kw):
         return TrainConfig(policy="lid-scratch", data=str(data), out=str(out), backbone=TINY,
                            batch_size=8, max_steps=12, warmup_steps=2, log_every=1,
-                           checkpoint_every=4, window_rows=16, tensorboard=False, **kw)
+                           checkpoint_every=4, window_rows=16, tensorboard=False,
+                           **packing, **kw)
 
     whole = train(config(tmp_path / "whole"))
     calls = {"n": 0}

@@ -1,0 +1,130 @@
+"""Grounded execution of oracle plans: how many normal-split plans the robot carries out.
+
+    python benchmarks/grounded_execution.py [--tasks 21] [--scenes 1,2,3] [--seed 0]
+                                            [--split normal] [--details]
+
+Tasks are sampled with ``TaskSampler.task_for(split, scene, seed)`` round-robin over the
+scenes, with placement seeds drawn from the split's seed range by a seeded generator. Each
+task's oracle plan (``oracle_plan``: planned the way the expert plans, with every
+item's place known) is carried out by
+``execute_grounded`` in a fresh scene without any symbolic replanning. A plan is "carried
+out" when every action succeeds and the symbolic state agrees with the geometry after every
+step (``GroundedStep.disagreements`` empty).
+
+Prints one row per task (``--details``), the fraction carried out, seconds per plan and per
+action (wall and process CPU), and the failures tabulated by kind and by the verb of the
+failing action.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from symplan.geometry.executor import execute_grounded  # noqa: E402
+from symplan.world import TaskSampler  # noqa: E402
+from symplan.world.expert import oracle_plan  # noqa: E402
+
+
+def sample_tasks(sampler: TaskSampler, split: str, scenes: list[int], count: int, seed: int):
+    """``count`` tasks of ``split``, round-robin over ``scenes``, placement seeds from the
+    split's seed range drawn by ``seed``."""
+    s = sampler.split(split)
+    rng = np.random.default_rng(seed)
+    lo, hi = s.seeds
+    return [sampler.task_for(split, scenes[k % len(scenes)], int(rng.integers(lo, hi)))
+            for k in range(count)]
+
+
+def run_task(sampler: TaskSampler, task, seed: int):
+    world, state, goal = sampler.initial_state(task)
+    oracle = oracle_plan(world, state, goal)
+    if not oracle.solved:
+        return None
+    c0 = time.process_time()
+    run = execute_grounded(world, state, oracle.plan, seed=seed)
+    cpu = time.process_time() - c0
+    disagree = next((s for s in run.steps if s.disagreements), None)
+    return run, cpu, disagree, len(oracle.plan)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--tasks", type=int, default=21)
+    ap.add_argument("--scenes", default="1,2,3")
+    ap.add_argument("--split", default="normal")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--details", action="store_true", help="one row per task")
+    args = ap.parse_args(argv)
+    scenes = [int(s) for s in args.scenes.split(",")]
+    sampler = TaskSampler()
+    tasks = sample_tasks(sampler, args.split, scenes, args.tasks, args.seed)
+
+    done = plans = actions = 0
+    walls, cpus = [], []
+    kinds: collections.Counter = collections.Counter()
+    verbs: collections.Counter = collections.Counter()
+    reasons: list[str] = []
+    if args.details:
+        print("| scene | seed | plan length | carried out | actions done | wall s | failure |")
+        print("| --- | --- | --- | --- | --- | --- | --- |")
+    for k, task in enumerate(tasks):
+        out = run_task(sampler, task, seed=k)
+        if out is None:
+            continue
+        run, cpu, disagree, length = out
+        plans += 1
+        walls.append(run.wall_time)
+        cpus.append(cpu)
+        ok_steps = sum(s.ok for s in run.steps)
+        actions += ok_steps
+        failure = run.failure
+        what = ""
+        if failure is not None:
+            kinds[failure.kind] += 1
+            verbs[failure.action.strip("()").split()[0]] += 1
+            what = f"{failure.action}: [{failure.kind}] {failure.reason}"
+        elif disagree is not None:
+            kinds["disagreement"] += 1
+            verbs[disagree.action.strip("()").split()[0]] += 1
+            what = f"{disagree.action}: [disagreement] {'; '.join(disagree.disagreements)}"
+        else:
+            done += 1
+        if what:
+            reasons.append(f"scene {task.scene} seed {task.seed}: {what}")
+        if args.details:
+            print(f"| {task.scene} | {task.seed} | {length} | {'yes' if not what else 'no'} | "
+                  f"{ok_steps} | {run.wall_time:.1f} | {what} |", flush=True)
+
+    print(f"\n## Grounded execution of oracle plans, {args.split} split, scenes {args.scenes}, "
+          f"seed {args.seed}\n")
+    print("| plans | carried out | fraction | actions carried out | median s per plan (wall) | "
+          "median s per plan (CPU) | CPU s per action |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
+    if plans:
+        print(f"| {plans} | {done} | {done / plans:.0%} | {actions} | "
+              f"{statistics.median(walls):.1f} | {statistics.median(cpus):.1f} | "
+              f"{sum(cpus) / max(actions, 1):.2f} |")
+    if kinds:
+        print("\n| failure kind | plans |\n| --- | --- |")
+        for kind, n in kinds.most_common():
+            print(f"| {kind} | {n} |")
+        print("\n| failing action | plans |\n| --- | --- |")
+        for verb, n in verbs.most_common():
+            print(f"| {verb} | {n} |")
+        print("\nFailures:")
+        for r in reasons:
+            print(f"- {r}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

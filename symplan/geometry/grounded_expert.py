@@ -1,0 +1,464 @@
+"""Planning around what the geometry refused: replanning after geometric failures.
+
+A symbolic plan assumes that any item fits anywhere and that every piece of furniture can be
+reached. The scene disagrees now and then: a shelf is full (``no_space``), a grasp or a stance
+cannot be found (``unreachable``, ``grasp``, ``place``), a door would hit something
+(``blocked``). The executor says so and moves nothing (``GroundedExecutor.step``), and the
+symbolic side has to plan again *knowing* it, or it would propose the same action again.
+
+``GeometricConstraints`` is that knowledge for one episode. A failure of a sampling stage
+(IK, grasps, stances, motions) is first retried once, since the executor's generator has moved
+on and the next samples differ (another approach); a repeated failure, or a full holder, turns
+into an *exclusion*: ground operators the planner may no longer use.
+
+- A placement that found no space excludes putting that item there, with either hand or verb
+  (``(putin milk_1 fridge_1 ...)``), for as long as the holder keeps everything it held then:
+  taking something out may make room.
+- A grab excludes that grab with that hand (the other hand may reach), for as long as the
+  holder keeps its contents: taking another item out may open the way (a second round of
+  failures makes it permanent; once three items of a holder failed, nothing more is grabbed
+  from it).
+- A walk that failed because the item in hand cannot be carried (``carry``) excludes every walk
+  from there while the item is held: it has to be put down and grasped anew.
+- Anything else excludes the exact action (a walk from that place, that door).
+
+Planning around exclusions (``plan_around``) removes the excluded operators from the grounded
+task, so the planner finds another item, hand, destination or route. When nothing is left (the
+goal's own target is full), it plans to clear the holder: take out an item the goal does not
+need there, after which the placement is allowed again.
+
+Two users: ``solve_grounded`` carries out a full-observability plan (``symplan solve ...
+--ground``), and ``GroundedExpert`` wraps the belief-replanning ``Expert`` (world/expert.py)
+without changing it: its planning context filters the excluded operators, and when the chunked
+expert finds nothing around them it plans for the whole goal in the belief's most likely world.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from symplan.grounding import ground
+from symplan.pddl.model import Atom, Literal
+from symplan.planners import get_planner
+from symplan.task import Task
+from symplan.world.expert import Expert, ExpertConfig, PlanningContext, simulate
+from symplan.world.goals import Goal
+from symplan.world.observation import Observation
+from symplan.world.simulator import HouseholdWorld, InfeasibleAction, parse_action
+from symplan.world.state import WorldState
+
+# Failure kinds of a sampling stage: worth one more try with fresh samples.
+RETRY_KINDS = frozenset({"unreachable", "grasp", "place", "blocked", "motion", "robot_in_way",
+                         "carry"})
+# Failure kinds that are a statement about the scene: excluded at once.
+EXCLUDE_KINDS = frozenset({"no_space", "hands"})
+PLACING = ("putin", "putback")
+MAX_CLEAR_CANDIDATES = 4  # items tried, in id order, when clearing a full holder
+PERMANENT_AFTER = 2  # rounds of tries after which a failed grab stays excluded
+GIVE_UP_HOLDER = 3  # distinct items whose grabs failed before a holder is given up
+
+
+@dataclass(frozen=True)
+class Exclusion:
+    """Ground operators the planner may not use: those starting with ``pattern``.
+
+    ``holder``/``contents`` (placements only): the exclusion holds while ``holder`` still holds
+    every item of ``contents``, the items it held when the placement failed.
+    """
+
+    pattern: tuple[str, ...]  # "*" matches any argument
+    kind: str
+    reason: str
+    holder: str | None = None
+    contents: frozenset[str] = frozenset()
+    holding: frozenset[str] = frozenset()  # active only while all of these are in hand
+
+    def matches(self, act: Sequence[str]) -> bool:
+        if len(act) < len(self.pattern):
+            return False
+        return all(p == "*" or p == a for p, a in zip(self.pattern, act, strict=False))
+
+    def active(self, state: WorldState | None) -> bool:
+        if state is None:
+            return True
+        if self.holding and not self.holding <= set(state.held().values()):
+            return False
+        if self.holder is None:
+            return True
+        held = set(state.held().values())
+        # An item the state does not hold at all (a planning state cut down to a few items)
+        # counts as still there; one in hand or elsewhere has been taken out.
+        return all(state.holder_of(i) in (self.holder, None) and i not in held
+                   for i in self.contents)
+
+    def __str__(self) -> str:
+        text = "(" + " ".join(self.pattern) + " ...)"
+        return text + (f" while holding {', '.join(sorted(self.holding))}" if self.holding
+                       else "")
+
+
+@dataclass
+class GeometricConstraints:
+    """What the geometry refused in one episode, and what the planner must therefore avoid."""
+
+    retries: int = 1  # extra tries of a failed sampling stage before it is excluded
+    exclusions: list[Exclusion] = field(default_factory=list)
+    failures: list[tuple[str, str, str]] = field(default_factory=list)  # (action, kind, reason)
+    attempts: Counter = field(default_factory=Counter)
+
+    def record(self, action: str, kind: str, reason: str, state: WorldState) -> str:
+        """Take in a geometric failure of ``action`` (full PDDL form) in ``state``; returns the
+        decision: ``"retry"`` (try the same action again) or ``"exclude"`` (replan without it).
+        """
+        self.failures.append((action, kind, reason))
+        self.attempts[action] += 1
+        if kind not in EXCLUDE_KINDS and self.attempts[action] <= self.retries:
+            return "retry"
+        act = parse_action(action)
+        verb = act[0]
+        if verb in PLACING:
+            # The item fits nowhere there, whichever hand or verb puts it.
+            holder = act[2]
+            contents = frozenset(state.contents(holder))
+            for v in PLACING:
+                self._add(Exclusion((v, act[1], holder), kind, reason, holder, contents))
+        elif verb == "walk" and kind == "carry" and state.held():
+            # What is in hand cannot be carried as it is held: no walk from here will do until
+            # it is put down (and grasped anew), whatever the destination.
+            self._add(Exclusion(("walk", "*", act[2]), kind, reason,
+                                holding=frozenset(state.held().values())))
+        elif verb == "grab":
+            # This grab, with this hand: the other hand may still reach. As for a placement,
+            # taking something else out of the holder may open the way (until it has failed
+            # ``PERMANENT_AFTER`` times).
+            holder = act[2]
+            if self.attempts[action] >= PERMANENT_AFTER * (self.retries + 1):
+                self._add(Exclusion(act, kind, reason))
+            else:
+                self._add(Exclusion(act, kind, reason, holder,
+                                    frozenset(state.contents(holder))))
+            failed_items = {e.pattern[1] for e in self.exclusions
+                            if e.pattern[0] == "grab" and e.pattern[2] == holder}
+            if len(failed_items) >= GIVE_UP_HOLDER:
+                # Nothing in there can be reached: stop trying item after item.
+                self._add(Exclusion(("grab", "*", holder), kind,
+                                    f"{len(failed_items)} items of {holder} out of reach"))
+        else:
+            # Exactly this action: a walk from elsewhere, or the same door after the agent
+            # came back from another stance, may still work.
+            self._add(Exclusion(act, kind, reason))
+        return "exclude"
+
+    def _add(self, exclusion: Exclusion) -> None:
+        self.exclusions = [e for e in self.exclusions if e.pattern != exclusion.pattern]
+        self.exclusions.append(exclusion)
+
+    def update(self, state: WorldState) -> None:
+        """Forget exclusions about carrying items that are no longer all in hand: once put
+        down, an item is grasped anew and may be carried."""
+        held = set(state.held().values())
+        self.exclusions = [e for e in self.exclusions if e.holding <= held]
+
+    def active(self, state: WorldState | None = None) -> list[Exclusion]:
+        return [e for e in self.exclusions if e.active(state)]
+
+    def allows(self, action: str | Sequence[str], state: WorldState | None = None) -> bool:
+        act = parse_action(action)
+        return not any(e.matches(act) for e in self.active(state))
+
+    def filter(self, task: Task, state: WorldState | None = None) -> Task:
+        """``task`` without the operators an active exclusion names."""
+        active = self.active(state)
+        if not active:
+            return task
+        kept = tuple(op for op in task.operators
+                     if not any(e.matches(parse_action(op.name)) for e in active))
+        return replace(task, operators=kept) if len(kept) != len(task.operators) else task
+
+
+# ------------------------------------------------------------------------------ planning
+
+
+@dataclass
+class RecoveryPlan:
+    """A plan around the exclusions: for the goal, or (``clears``) to take an item out of a
+    full holder first."""
+
+    plan: list[str]
+    clears: tuple[str, str] | None = None  # (item, holder)
+    puts_down: str | None = None  # an item that cannot be carried as it is held
+
+    def describe(self) -> str:
+        if self.puts_down:
+            return f"put {self.puts_down} down to grasp it anew ({len(self.plan)} actions)"
+        if self.clears:
+            return f"clear {self.clears[1]}: take {self.clears[0]} out ({len(self.plan)} actions)"
+        return f"{len(self.plan)} actions"
+
+
+def plan_around(world: HouseholdWorld, state: WorldState, goal: Goal,
+                constraints: GeometricConstraints, planner: str = "regression",
+                time_limit: float | None = 30.0, **planner_options) -> RecoveryPlan | None:
+    """A plan from ``state`` for ``goal`` that uses no excluded operator; None if none exists.
+
+    The pruned problem first (the goal's classes, holders and targets), then every object (an
+    item may have to go somewhere the goal does not name), then, if a full holder (or one
+    whose item could not be grasped) blocks the goal, a plan that takes one of its other items
+    out. An item in hand that cannot be carried is put down first.
+    """
+    search = get_planner(planner, **planner_options)
+
+    def solve(task: Task) -> list[str] | None:
+        result = search.solve(constraints.filter(task, state), time_limit=time_limit)
+        return list(result.plan) if result.solved else None
+
+    if world.is_goal(state, goal):
+        return RecoveryPlan([])
+    constraints.update(state)
+    carrying = [e for e in constraints.active(state) if e.holding]
+    if carrying:
+        # Nothing can be carried away from here as held: put it down first (in the place the
+        # agent is at), then plan again with a fresh grasp.
+        full = world.to_problem(state, goal, prune=False)
+        held = {i: h for h, i in state.held().items()}
+        for item in sorted(carrying[0].holding):
+            down = replace(full, goal=(Literal(Atom("holding", (held[item], item)),
+                                               positive=False),))
+            plan = solve(ground(down))
+            if plan:
+                return RecoveryPlan(plan, puts_down=item)
+        return None
+    for prune in (True, False):
+        plan = solve(ground(world.to_problem(state, goal, prune=prune)))
+        if plan is not None:
+            return RecoveryPlan(plan)
+    full = world.to_problem(state, goal, prune=False)
+    needed = _goal_needs(world, state, goal)
+    active = constraints.active(state)
+    stuck = {e.pattern[1] for e in active if e.pattern[0] == "grab"}
+    holders = dict.fromkeys(e.holder for e in active if e.holder)
+    for holder in holders:
+        candidates = [i for i in state.contents(holder)
+                      if (i, holder) not in needed and i not in stuck]
+        for item in candidates[:MAX_CLEAR_CANDIDATES]:
+            clear = replace(full, goal=(Literal(Atom("in", (item, holder)), positive=False),))
+            plan = solve(ground(clear))
+            if plan:
+                return RecoveryPlan(plan, (item, holder))
+    return None
+
+
+def _goal_needs(world: HouseholdWorld, state: WorldState, goal: Goal) -> set[tuple[str, str]]:
+    """(item, holder) pairs that count for a placement of ``goal`` now: not to be cleared."""
+    classes = state.item_class()
+    needed = set()
+    for p in goal.predicates:
+        if p.relation not in ("INSIDE", "ON"):
+            continue
+        target = world.target_of(p)
+        for item in state.contents(target):
+            if classes.get(item) == p.args[0]:
+                needed.add((item, target))
+    return needed
+
+
+# ------------------------------------------------------------------------------ solve --ground
+
+
+@dataclass
+class GroundedSolve:
+    """What ``solve_grounded`` did: every attempt (failures included) and the outcome."""
+
+    steps: list  # GroundedStep per attempt, in order
+    executed: list[str]  # actions carried out, in order: the plan that was actually run
+    final_state: WorldState
+    success: bool
+    replans: int
+    stop_reason: str  # "success", "no_plan", "max_replans", "max_actions", "symbolic: ..."
+    constraints: GeometricConstraints
+    wall_time: float = 0.0
+
+    @property
+    def failures(self) -> int:
+        return sum(not s.ok for s in self.steps)
+
+
+def solve_grounded(world: HouseholdWorld, state: WorldState, goal: Goal, plan: Sequence[str],
+                   executor, planner: str = "regression", max_replans: int = 10,
+                   max_actions: int = 300, retries: int = 1, time_limit: float | None = 30.0,
+                   on_step: Callable[[object, str | None], None] | None = None,
+                   on_replan: Callable[[RecoveryPlan | None], None] | None = None,
+                   **planner_options) -> GroundedSolve:
+    """Carry out ``plan`` with ``executor`` (a ``GroundedExecutor`` of ``state``), replanning
+    around geometric failures until ``goal`` holds.
+
+    ``on_step(step, decision)`` is called after every attempt (``decision`` is None on success,
+    else "retry" or "exclude"); ``on_replan(recovery)`` after every replan (None: no plan).
+    """
+    t0 = time.perf_counter()
+    constraints = GeometricConstraints(retries)
+    todo = list(plan)
+    steps, executed = [], []
+    replans = 0
+    stop = ""
+    while True:
+        if not todo:
+            if world.is_goal(state, goal):
+                stop = "success"
+                break
+            if replans >= max_replans:
+                stop = "max_replans"
+                break
+            replans += 1
+            recovery = plan_around(world, state, goal, constraints, planner, time_limit,
+                                   **planner_options)
+            if on_replan is not None:
+                on_replan(recovery)
+            if recovery is None or not recovery.plan:
+                stop = "no_plan"
+                break
+            todo = recovery.plan
+        if len(steps) >= max_actions:
+            stop = "max_actions"
+            break
+        action = todo[0]
+        step, state = executor.step(state, action)
+        steps.append(step)
+        if step.ok:
+            executed.append(step.action)
+            todo.pop(0)
+            constraints.update(state)
+            if on_step is not None:
+                on_step(step, None)
+            continue
+        if step.kind in ("symbolic", "state"):
+            # The plan itself is wrong here: a planner or simulator bug, not geometry.
+            if on_step is not None:
+                on_step(step, None)
+            stop = f"{step.kind}: {step.reason}"
+            break
+        decision = constraints.record(step.action, step.kind, step.reason, state)
+        if on_step is not None:
+            on_step(step, decision)
+        if decision == "exclude":
+            todo = []  # replan from here, around the exclusion
+    return GroundedSolve(steps, executed, state, stop == "success", replans, stop, constraints,
+                         time.perf_counter() - t0)
+
+
+# ------------------------------------------------------------------------------ the expert
+
+
+class ConstrainedContext:
+    """A ``PlanningContext`` whose plans avoid the excluded operators (everything else, caches
+    and counters included, is the wrapped context's, so episodes still share one grounding)."""
+
+    def __init__(self, inner: PlanningContext, constraints: GeometricConstraints) -> None:
+        self.inner = inner
+        self.constraints = constraints
+
+    def __getattr__(self, name: str):
+        return getattr(self.inner, name)
+
+    def plan(self, state: WorldState, items, places, spec) -> list[str] | None:
+        inner = self.inner
+        if not self.constraints.active(state):
+            return inner.plan(state, items, places, spec)
+        inner.calls += 1
+        task = self.constraints.filter(inner.task(state, items, places, spec), state)
+        result = inner.planner.solve(task, time_limit=inner.time_limit)
+        if not result.solved and inner.fallback is not None:
+            inner.fallbacks += 1
+            result = inner.fallback.solve(task, time_limit=inner.time_limit)
+        return list(result.plan) if result.solved else None
+
+
+class GroundedExpert:
+    """The belief-replanning expert for an agent whose actions go through the geometry.
+
+    ``act(obs, last_valid)`` as ``Expert.act``; after an action failed in the scene, call
+    ``failed(step, state)`` with the ``GroundedStep`` and the (unchanged) true state: the expert
+    then retries the action once or replans around it. It replans only then, or when the
+    wrapped expert would (an observation contradicting its plan), never every step.
+    """
+
+    def __init__(self, world: HouseholdWorld, goal: Goal, items: Sequence[tuple[str, str]],
+                 config: ExpertConfig | None = None, context: PlanningContext | None = None,
+                 rng: np.random.Generator | None = None, retries: int = 1) -> None:
+        config = config or ExpertConfig()
+        self.world = world
+        self.goal = goal
+        self.config = config
+        self.constraints = GeometricConstraints(retries)
+        self.context = ConstrainedContext(context or config.context(world), self.constraints)
+        self.expert = Expert(world, goal, items, config, self.context, rng)
+        self._retry: str | None = None
+        self._replan = False
+        self._whole: list[str] | None = None  # whole-goal plan once the chunked expert gave up
+        self.geometric_replans = 0  # replans caused by an exclusion
+        self.whole_goal_plans = 0
+
+    @property
+    def replans(self) -> int:
+        return self.expert.replans + self.whole_goal_plans
+
+    @property
+    def belief(self):
+        return self.expert.belief
+
+    def failed(self, step, state: WorldState) -> str:
+        """A geometric failure of ``step.action`` in ``state``; the decision taken."""
+        decision = self.constraints.record(step.action, step.kind, step.reason or "", state)
+        if decision == "retry":
+            self._retry = step.action
+        else:
+            self._replan = True
+            self.geometric_replans += 1
+        return decision
+
+    def act(self, obs: Observation, last_valid: bool = True) -> str | None:
+        if self._retry is not None:
+            action, self._retry = self._retry, None
+            return action
+        valid = last_valid and not self._replan
+        self._replan = False
+        if self._whole is None:
+            action = self.expert.act(obs, valid)
+            if action is not None or not self.constraints.exclusions:
+                return action
+            self._whole = []  # the chunks cannot get around the exclusions: plan the goal
+            valid = False
+        else:
+            self.expert.belief.update(obs)
+        return self._act_whole(valid)
+
+    def _act_whole(self, valid: bool) -> str | None:
+        state = self.expert.belief.most_likely_state()
+        before = len(self.constraints.exclusions)
+        self.constraints.update(state)
+        if len(self.constraints.exclusions) != before:
+            valid = False  # an item was put down: plan again with what is now allowed
+        if self._whole and valid and simulate(self.world, state, self._whole) is None:
+            valid = False  # an observation broke the plan
+        if not self._whole or not valid:
+            self.whole_goal_plans += 1
+            recovery = plan_around(self.world, state, self.goal, self.constraints,
+                                   self.config.planner, self.config.time_limit)
+            if recovery is None or not recovery.plan:
+                self._whole = []
+                return None
+            self._whole = list(recovery.plan)
+        return self._whole.pop(0)
+
+
+def complete_action(world: HouseholdWorld, state: WorldState, action: str) -> str:
+    """The full PDDL form of ``action`` in ``state`` (unchanged when it cannot be completed)."""
+    try:
+        return "(" + " ".join(world.complete(state, action)) + ")"
+    except InfeasibleAction:
+        return action
