@@ -442,7 +442,7 @@ def ik_chain(robot: MobileManipulator, side: str, poses: list[np.ndarray],
     configuration for pose k (a collision) so that another branch is tried. None when no
     branch works."""
     arm = robot.arms[side]
-    firsts = arm.ik_solutions(poses[0], rng, seeds=max(12, 3 * restarts), want=6)
+    firsts = arm.ik_solutions(poses[0], rng, seeds=max(24, 4 * restarts), want=16)
     for q0 in firsts:
         if valid is not None and not valid(0, q0):
             continue
@@ -1056,7 +1056,7 @@ class Manipulator:
 def _aboves(relation: str) -> tuple[float, ...]:
     """Shoulder heights over the target to try: level with it to reach into a shelf (the
     elbow rises above the shoulder), higher to reach down onto a surface."""
-    return (0.0, -0.12, 0.12) if relation == "inside" else (0.25, 0.1, 0.4)
+    return (0.0, -0.12, 0.12, -0.24) if relation == "inside" else (0.25, 0.1, 0.4)
 
 
 def spot_owner(geo: GeometricScene, pose: np.ndarray) -> str:

@@ -135,11 +135,17 @@ class GoalSpec:
 
     def satisfying(self, state: WorldState, classes: dict[str, str]) -> list[list[str]]:
         """Per placement, the items that satisfy it in ``state`` (sorted)."""
-        out = []
-        for p in self.placements:
-            out.append(sorted(f[1] for f in state.facts if f[0] == p.relation
-                              and f[2] == p.target and classes.get(f[1]) == p.cls))
-        return out
+        if not self.placements:
+            return []
+        # One pass over the items' places (the state's index), not one over all facts per
+        # placement: this runs for every plan check and every chunk choice.
+        _, where, relation, _ = state._index
+        wanted = {(p.relation, p.target, p.cls): [] for p in self.placements}
+        for item, rel in relation.items():
+            found = wanted.get((rel, where.get(item), classes.get(item)))
+            if found is not None:
+                found.append(item)
+        return [sorted(wanted[(p.relation, p.target, p.cls)]) for p in self.placements]
 
     def holds(self, state: WorldState, classes: dict[str, str]) -> bool:
         sat = self.satisfying(state, classes)

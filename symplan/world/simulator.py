@@ -176,6 +176,7 @@ class HouseholdWorld:
         self._node_cache: dict[tuple, Node] = {}
         self._edge_cache: dict[tuple, Edge] = {}
         self._parsed: dict[str | tuple, GroundAction] = {}
+        self._goal_keys: dict[Goal, list] = {}  # goal_counts' look-up keys per goal
         self._grounded: dict[GroundAction, tuple] = {}
 
     # ----------------------------------------------------------------- states
@@ -486,23 +487,30 @@ class HouseholdWorld:
     def goal_counts(self, state: WorldState, goal: Goal) -> list[int]:
         """``predicate_progress`` of every goal predicate, from one pass over the facts (the
         env asks after every step)."""
+        keys = self._goal_keys.get(goal)
+        if keys is None:  # per predicate: (fact, None) for CLOSE/TURNON, else (None, key)
+            keys = []
+            for pred in goal.predicates:
+                target = self.target_of(pred)
+                if pred.relation == "CLOSE":
+                    keys.append((("closed", target), None))
+                elif pred.relation == "TURNON":
+                    keys.append((("switched-on", target), None))
+                else:
+                    rel = "inside" if pred.relation == "INSIDE" else "on"
+                    keys.append((None, (rel, target, pred.args[0])))
+            if len(self._goal_keys) > NODE_CACHE:
+                self._goal_keys.clear()
+            self._goal_keys[goal] = keys
         classes = self.object_types(state)
-        placed: dict[tuple[str, str, str | None], int] = {}
+        placed: dict[tuple[str, str | None, str | None], int] = {}
         _, where, relation, _ = state._index
         for item, rel in relation.items():
             key = (rel, where.get(item), classes.get(item))
             placed[key] = placed.get(key, 0) + 1
-        counts = []
-        for pred in goal.predicates:
-            target = self.target_of(pred)
-            if pred.relation == "CLOSE":
-                counts.append(int(("closed", target) in state.facts))
-            elif pred.relation == "TURNON":
-                counts.append(int(("switched-on", target) in state.facts))
-            else:
-                rel = "inside" if pred.relation == "INSIDE" else "on"
-                counts.append(min(placed.get((rel, target, pred.args[0]), 0), pred.count))
-        return counts
+        facts = state.facts
+        return [int(fact in facts) if fact is not None else min(placed.get(key, 0), pred.count)
+                for (fact, key), pred in zip(keys, goal.predicates, strict=True)]
 
     def goal_progress(self, state: WorldState, goal: Goal) -> float:
         """Fraction of goal units satisfied: INSIDE(plate, sink):2 with one plate there is 1/2."""

@@ -79,3 +79,53 @@ def test_geometric_failure_no_space(world1):
         assert "microwave_1" in step.reason and after is state
         assert ex.object_poses() == before
         assert ex.robot.holding() == {"right": pillow}
+
+
+# Sampled normal-split tasks (the draw of benchmarks/grounded_execution.py: scenes 1-3,
+# placement seeds from the split's range by default_rng(0)) whose oracle plans are short
+# enough for a unit test: every one of the first 80 draws with at most 8 actions.
+SHORT_NORMAL_TASKS = [(2, 1060663), (1, 1084031)]
+FAILURE_KINDS = {"symbolic", "no_space", "unreachable", "blocked", "grasp", "place", "carry",
+                 "hands", "motion", "state", "robot_in_way"}
+
+
+def _normal_oracle(scene: int, seed: int):
+    from symplan.world import TaskSampler
+    from symplan.world.expert import oracle_plan
+
+    sampler = TaskSampler()
+    world, state, goal = sampler.initial_state(sampler.task_for("normal", scene, seed))
+    oracle = oracle_plan(world, state, goal)
+    assert oracle.solved
+    return world, state, goal, oracle.plan
+
+
+def test_sampled_normal_task_oracle_plan_is_carried_out():
+    world, state, goal, plan = _normal_oracle(*SHORT_NORMAL_TASKS[0])
+    run = execute_grounded(world, state, plan, seed=0)
+    failure = run.failure
+    assert run.success, f"{failure.action}: {failure.reason}" if failure else ""
+    assert world.is_goal(run.final_state, goal)
+    for step in run.steps:
+        assert step.disagreements == [], (step.action, step.disagreements)
+
+
+def test_sampled_normal_tasks_every_step_agrees_or_fails_cleanly():
+    """Step by step: a step that succeeds leaves geometry and symbols agreeing; one that
+    fails says why, with a documented kind, and moves nothing."""
+    for scene, seed in SHORT_NORMAL_TASKS:
+        world, state, _goal, plan = _normal_oracle(scene, seed)
+        with GroundedExecutor(world, state, seed=0) as ex:
+            for action in plan:
+                before, base = ex.object_poses(), ex.robot.base.copy()
+                step, after = ex.step(state, action)
+                if step.ok:
+                    assert step.disagreements == [], (scene, seed, action, step.disagreements)
+                    assert check_agreement(ex.geo, ex.robot, world, after) == []
+                    state = after
+                    continue
+                assert step.kind in FAILURE_KINDS and step.reason, (step.kind, step.reason)
+                assert after is state and ex.object_poses() == before
+                assert np.array_equal(ex.robot.base, base)
+                assert check_agreement(ex.geo, ex.robot, world, state) == []
+                break

@@ -196,3 +196,26 @@ def test_the_regression_planner_solves_sampled_tasks(sampler, split):
                                                   time_limit=20)
         assert result.solved, (split, i, result.status)
         replay_plan(world, state, goal, result.plan)
+
+
+def test_rejections_do_not_skew_the_number_of_predicates(sampler):
+    """A goal the caller rejects is redrawn at the same size: a rejection that hits large goals
+    far more often (here, like the plan-length cap: more than 14 units) leaves sizes uniform."""
+    from collections import Counter
+
+    from symplan.world.goals import sample_goal
+
+    pool = sampler.pools["train"]
+    available = {p.args[0]: 10 for p in pool if p.relation in ("INSIDE", "ON")}
+    room = {p.args[1]: 30 for p in pool if p.relation in ("INSIDE", "ON")}
+    present = {p.args[-1] for p in pool}
+    rng = np.random.default_rng(0)
+    sizes = Counter()
+    for _ in range(450):
+        goal = sample_goal(pool, rng, (2, 10), (1, 3), available, room, present,
+                           satisfied=lambda g: g.units > 14)
+        assert goal.units <= 14
+        sizes[len(goal.predicates)] += 1
+    # Uniform is 50 per size; redrawing the size on rejection leaves well under 25 at size 10.
+    assert set(sizes) == set(range(2, 11))
+    assert all(25 <= n <= 75 for n in sizes.values()), sizes
