@@ -13,7 +13,10 @@ Reading order of ``encode``, one decision step:
    positions, invisible nodes masked out (``learned/heads.py``).
 
 Any Hugging Face model that takes ``inputs_embeds`` and ``attention_mask`` works as the trunk:
-GPT-2 (the paper's), or the BERT-style MiniLM that ships with a PyPI package here.
+GPT-2 (the paper's), or the BERT-style MiniLM that ships with a PyPI package here. A causal
+GPT-2 also computes the goal and history that steps share only once: for a packed batch
+(``collate(pack=True)``) and, during evaluation, across an episode's steps (``encode_cached``);
+``learned/packing.py`` explains why the numbers are the same.
 """
 
 from __future__ import annotations

@@ -32,7 +32,6 @@ import torch
 from torch import nn
 
 CAUSAL_MODEL_TYPES = ("gpt2",)  # learned absolute positions, causal attention, nothing else
-ROW_NODES = 64  # observation nodes per row of the packed suffix pass (more if one step has more)
 
 
 def is_causal(backbone: nn.Module) -> bool:
@@ -165,11 +164,11 @@ def packed_forward(backbone: nn.Module, goal: torch.Tensor, goal_mask: torch.Ten
     ends = goal_len[unit] + reads  # the prefix length each step reads
     visible = torch.arange(p, device=device)[None, :] < ends[:, None]  # [S, P]
 
-    # Suffix rows: the nodes of one unit's steps one after another, at most ROW_NODES per row
-    # (or one step's nodes): a batch then pads little, and a query's attention spans few
-    # positions that it may not see.
+    # Suffix rows: the nodes of one unit's steps one after another, as many steps per row as
+    # fit in the batch's largest observation: small observations share a row instead of each
+    # being padded to the largest, and a query's attention spans few positions it may not see.
     count = node_mask.sum(1)  # [S]
-    capacity = max(ROW_NODES, int(count.max()) if len(count) else 1)
+    capacity = max(1, int(count.max()) if len(count) else 1)
     row_of, offset_of, row_unit, fill = [], [], [], []
     current: dict[int, int] = {}  # unit -> its row being filled
     for u, k in zip(layout.unit, count.tolist(), strict=True):

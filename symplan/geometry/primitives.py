@@ -583,7 +583,8 @@ class Manipulator:
         """Where the robot stands close in front of a piece, the box the base planner moves
         (around the whole robot) may touch the piece though the robot itself does not:
         back straight out, every step checked exactly (body, both arms and what they hold),
-        until that box is free."""
+        until that box is free (``until``: until that holds). When no step back gets there,
+        the robot stays where it is."""
         geo, robot = self.geo, self.robot
         checker = BaseChecker(geo, robot)
         done = until or (lambda: checker.valid(*robot.base))
@@ -595,20 +596,15 @@ class Manipulator:
             d = k * step
             pose = (x - d * math.cos(yaw), y - d * math.sin(yaw), yaw)
             robot.set_base(*pose)
-            for name, obj in robot.body_objects.items():
-                if col.any_collision(geo.manager, obj):
-                    raise PrimitiveFailure("blocked", f"backing out: the robot's {name} hits "
-                                           f"{', '.join(sorted(geo.colliding_owners([obj])))}")
-            for side, arm in robot.arms.items():
-                arm_checker = ArmChecker(geo, robot, side)
-                if not arm_checker.valid(arm.q):
-                    raise PrimitiveFailure("blocked", f"backing out: the {side} arm hits "
-                                                      f"{arm_checker.explain(arm.q)}")
+            if any(col.any_collision(geo.manager, obj) for obj in robot.body_objects.values()) \
+                    or not all(ArmChecker(geo, robot, side).valid(arm.q)
+                               for side, arm in robot.arms.items()):
+                break  # backing out is blocked: the planner says what is in the way
             path.append(np.array(pose))
             if done():
                 motion.segments.append(Segment("base", np.array(path)))
                 return
-        raise PrimitiveFailure("blocked", "the robot cannot back away from where it stands")
+        robot.set_base(x, y, yaw)  # nothing gained: stay, and let the caller's check speak
 
     def _travel_posture(self, motion: Motion) -> None:
         """Both arms in their tuck/carry configuration and the torso at travel height."""

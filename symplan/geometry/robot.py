@@ -496,14 +496,18 @@ class Arm:
                               (seeds - 2 - n_near, ARM_JOINTS))]
         q = np.concatenate(starts)
         solved = _dls(chain, q, goal, lower, upper, tolerance, iterations, want)
+        # PyBullet's solver too, from the seed and from READY: with the start as its rest
+        # pose it keeps the elbow where the start has it (the posture a reach into a shelf
+        # wants), and it does not stall where the batch can (near interior singularities).
+        bullet = self._ik_pybullet(target, q[:2], tolerance)
+        if bullet is not None:
+            solved = np.concatenate([bullet[None], solved])
         if not len(solved):
-            # Near an interior singularity the batch can stall: PyBullet's solver, polished.
-            polished = self._ik_pybullet(target, q[:4], tolerance)
-            if polished is None:
-                return []
-            solved = polished[None]
+            return []
         if seed_q is not None:
-            order = np.argsort(np.max(np.abs(solved - first), axis=1))
+            order = np.argsort(np.max(np.abs(solved - first), axis=1), kind="stable")
+        elif bullet is not None:
+            order = np.arange(len(solved))  # PyBullet's first, then as the batch found them
         else:
             margin = np.minimum(solved - lower, upper - solved) / ranges
             order = np.argsort(-margin.min(axis=1))

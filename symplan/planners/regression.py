@@ -61,13 +61,17 @@ class RegressionPlanner(Planner):
     regression explore sets no state satisfies. h^2 costs up to a few tenths of a second, more
     than many searches need, so "auto" (default) first searches with the task's own mutexes for
     ``H2_PROBE_EXPANSIONS`` expansions and computes h^2 only if that did not settle the task.
+    ``plans``: solve from up to this many binding choices and return the shortest plan (the
+    first on ties). The cheapest binding by relaxed cost is not always the one with the
+    shortest plan (an item in a closed cabinet next to one on an open shelf), and searches from
+    the next choices cost milliseconds where grounding costs a second; default 1, the first.
     """
 
     name = "regression"
 
     def __init__(self, mode: str = "greedy", weight: float = 5.0, heuristic: str = "add",
                  max_binding_choices: int = 8, max_expansions: int | None = None,
-                 h2: bool | str = "auto") -> None:
+                 h2: bool | str = "auto", plans: int = 1) -> None:
         if mode not in MODES:
             raise ValueError(f"unknown regression mode {mode!r}; expected one of {MODES}")
         if heuristic not in ("add", "max"):
@@ -80,6 +84,7 @@ class RegressionPlanner(Planner):
         if h2 not in (True, False, "auto"):
             raise ValueError(f"h2 must be True, False or 'auto', not {h2!r}")
         self.h2 = h2
+        self.plans = max(1, int(plans))
 
     def describe(self) -> str:
         opts = [self.mode, self.heuristic]
@@ -116,6 +121,8 @@ class RegressionPlanner(Planner):
             return SearchResult(Status.UNSOLVABLE if complete else Status.EXHAUSTED), False
         stats.initial_h = space.h(*choices[0])
         cut_short = capped = False
+        best: list[int] | None = None
+        solved = 0
         for k, (pos, neg) in enumerate(choices):
             attempt_deadline = deadline
             if deadline is not None and k + 1 < len(choices):
@@ -124,13 +131,23 @@ class RegressionPlanner(Planner):
             status, plan = self._search_from(space, pos, neg, attempt_deadline, stats,
                                              max_expansions)
             if status is Status.SOLVED:
-                return plan_result(task, drop_redundant(task, plan)), False
+                plan = drop_redundant(task, plan)
+                if best is None or len(plan) < len(best):
+                    best = plan
+                solved += 1
+                if solved >= self.plans:
+                    break
+                continue
             if status is Status.TIMEOUT:
                 if deadline is not None and time.perf_counter() >= deadline:
-                    return SearchResult(Status.TIMEOUT), capped
+                    break
                 cut_short = True
             elif status is Status.EXHAUSTED:
                 cut_short = capped = True
+        if best is not None:
+            return plan_result(task, best), False
+        if deadline is not None and time.perf_counter() >= deadline:
+            return SearchResult(Status.TIMEOUT), capped
         if cut_short:
             timed_out = deadline is not None and time.perf_counter() >= deadline
             return SearchResult(Status.TIMEOUT if timed_out else Status.EXHAUSTED), capped

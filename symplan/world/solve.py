@@ -75,6 +75,9 @@ def household_problem(task: HouseholdTask, root: str | Path = HOUSEHOLD_DIR,
     return problem, world, state, goal
 
 
+HOUSEHOLD_PLANS = 8  # binding choices the regression planner solves for a household goal
+
+
 def solve_household(task: str | Path | HouseholdTask, scene: int | str | None = None,
                     seed: int = 0, planner: str = "regression", time_limit: float | None = None,
                     mode: str = "normal", objects: int | None = None,
@@ -84,12 +87,17 @@ def solve_household(task: str | Path | HouseholdTask, scene: int | str | None = 
 
     ``prune`` (default) plans on the objects the goal can need only (see
     ``HouseholdWorld.relevant_objects``): the same solvability, far less grounding. The plan is
-    replayed in the simulator before it is returned.
+    replayed in the simulator before it is returned. The regression planner keeps the
+    shortest of its plans for the ``HOUSEHOLD_PLANS`` cheapest goal bindings (``plans``).
     """
     from symplan.planners import get_planner
 
     resolved = resolve_task(task, scene, seed, mode, objects)
     problem, world, state, goal = household_problem(resolved, root, prune=prune)
+    if planner == "regression":
+        # One plan from each of the HOUSEHOLD_PLANS cheapest goal bindings, the shortest kept:
+        # the searches cost milliseconds next to grounding, and they shorten the plans.
+        planner_options.setdefault("plans", HOUSEHOLD_PLANS)
     result = get_planner(planner, **planner_options).solve(problem, time_limit=time_limit)
     if result.solved:
         replay_plan(world, state, goal, result.plan)

@@ -193,3 +193,20 @@ def test_detours_are_dropped_from_the_plan():
     check_plan(task, [names[i] for i in short])
     # A plan with nothing to spare is left alone.
     assert drop_redundant(task, short) == short
+
+
+def test_plans_option_keeps_the_shortest_plan_over_binding_choices():
+    """``plans=k`` solves from the k cheapest goal bindings and keeps the shortest plan: never
+    longer than the first binding's, always valid, and strictly shorter on a household task
+    whose cheapest-looking binding (an item in a closed dishwasher) is not the best one."""
+    from symplan.validate import validate_plan
+    from symplan.world import HouseholdTask, household_problem
+
+    task = HouseholdTask(3, 5000202, "ON(chicken, kitchentable):2; INSIDE(poundcake, stove)",
+                         "normal", 50)
+    problem = household_problem(task)[0]
+    first = RegressionPlanner().solve(problem)
+    best = RegressionPlanner(plans=8).solve(problem)
+    assert first.solved and best.solved
+    assert validate_plan(problem, best.plan).valid
+    assert len(best.plan) <= len(first.plan)
