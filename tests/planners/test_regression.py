@@ -196,17 +196,16 @@ def test_detours_are_dropped_from_the_plan():
 
 
 def test_plans_option_keeps_the_shortest_plan_over_binding_choices():
-    """``plans=k`` solves from the k cheapest goal bindings and keeps the shortest plan: never
-    longer than the first binding's, always valid, and strictly shorter on a household task
-    whose cheapest-looking binding (an item in a closed dishwasher) is not the best one."""
+    """``plans=k`` solves from the k cheapest goal bindings and keeps the shortest plan: valid,
+    and here shorter than the first binding's (three cupcakes: the relaxed costs cannot see
+    which ones share a trip)."""
     from symplan.validate import validate_plan
     from symplan.world import HouseholdTask, household_problem
 
-    task = HouseholdTask(3, 5000202, "ON(chicken, kitchentable):2; INSIDE(poundcake, stove)",
-                         "normal", 50)
-    problem = household_problem(task)[0]
+    task = HouseholdTask(4, 5000203, "INSIDE(cupcake, stove):3; CLOSE(stove)", "normal", 200)
+    problem = household_problem(task, prune=True)[0]
     first = RegressionPlanner().solve(problem)
     best = RegressionPlanner(plans=8).solve(problem)
     assert first.solved and best.solved
     assert validate_plan(problem, best.plan).valid
-    assert len(best.plan) <= len(first.plan)
+    assert len(best.plan) < len(first.plan)
