@@ -154,19 +154,23 @@ class EpisodeRunner:
                                                                self._classes)
         return self._contexts[scene]
 
+    def _begin(self, index: int, expert_class: type[Expert]):
+        """Reset the env to episode ``index``: ``(task, info, oracle plan, expert)``."""
+        cfg, env = self.config, self.env
+        task = env.sampler.task(cfg.split, index, cfg.seed)
+        _, info = env.reset(seed=index, options={"task": task})
+        context = self.context(task.scene)
+        oracle = oracle_plan(env.world, env.state, env.goal, cfg.expert, context)
+        expert = expert_class(env.world, env.goal, env.state.items, cfg.expert, context,
+                              np.random.default_rng([cfg.seed, index]))
+        return task, info, oracle, expert
+
     def episode(self, index: int) -> EpisodeRows:
         if self.config.ground:
             return self.grounded_episode(index)
-        cfg = self.config
-        task = self.env.sampler.task(cfg.split, index, cfg.seed)
-        env = self.env
-        _, info = env.reset(seed=index, options={"task": task})
+        cfg, env = self.config, self.env
+        task, info, oracle, expert = self._begin(index, Expert)
         view = info["observation"]  # the dict form of env.observation, before each action
-        world, goal = env.world, env.goal
-        context = self.context(task.scene)
-        oracle = oracle_plan(world, env.state, goal, cfg.expert, context)
-        expert = Expert(world, goal, env.state.items, cfg.expert, context,
-                        np.random.default_rng([cfg.seed, index]))
         ep_id = episode_id(cfg.split, cfg.seed, index)
         classes = dict(env.state.items)
         history: list[str] = []
@@ -215,16 +219,10 @@ class EpisodeRunner:
         from symplan.geometry.executor import GroundedExecutor
         from symplan.geometry.grounded_expert import GroundedExpert
 
-        cfg = self.config
-        task = self.env.sampler.task(cfg.split, index, cfg.seed)
-        env = self.env
-        _, info = env.reset(seed=index, options={"task": task})
+        cfg, env = self.config, self.env
+        task, info, oracle, expert = self._begin(index, GroundedExpert)
+        world = env.world
         view = info["observation"]
-        world, goal = env.world, env.goal
-        context = self.context(task.scene)
-        oracle = oracle_plan(world, env.state, goal, cfg.expert, context)
-        expert = GroundedExpert(world, goal, env.state.items, cfg.expert, context,
-                                np.random.default_rng([cfg.seed, index]))
         ep_id = episode_id(cfg.split, cfg.seed, index)
         classes = dict(env.state.items)
         history: list[str] = []

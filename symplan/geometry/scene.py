@@ -20,6 +20,8 @@ edge. A piece flush against an interior wall loses the few centimetres that are 
 from __future__ import annotations
 
 import math
+import os
+import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -259,6 +261,25 @@ def owner_base(owner: str) -> str:
 
 # ================================================================================ building
 
+def connect(gui: bool = False) -> BulletClient:
+    """A new PyBullet client, without the ``argv[0]=`` line the C library prints on connect.
+
+    That line goes to file descriptor 1 from C, past ``sys.stdout``, and would corrupt the output
+    of commands that print a plan or JSON; so fd 1 points at /dev/null for the call.
+    """
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+            try:
+                return BulletClient(connection_mode=pb.GUI if gui else pb.DIRECT)
+            finally:
+                os.dup2(saved, 1)
+    finally:
+        os.close(saved)
+
+
 def build_scene(scene: Scene, state: WorldState | None = None, client: BulletClient | None = None,
                 gui: bool = False, rng: np.random.Generator | None = None) -> GeometricScene:
     """Solid world for ``scene`` with the items of ``state`` (none when ``state`` is None).
@@ -269,7 +290,7 @@ def build_scene(scene: Scene, state: WorldState | None = None, client: BulletCli
     rng = rng if rng is not None else np.random.default_rng(0)
     owns = client is None
     if client is None:
-        client = BulletClient(connection_mode=pb.GUI if gui else pb.DIRECT)
+        client = connect(gui)
     client.resetSimulation()
     client.setGravity(0, 0, -9.81)
     client.setPhysicsEngineParameter(numSolverIterations=30)
