@@ -21,7 +21,7 @@ hFF extracts the relaxed plan for exactly those chosen options.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 from symplan.task import GoalGroup, Task
 
@@ -295,26 +295,7 @@ class HFF(Heuristic):
         value, targets = ex.goal_parts(cost, additive=True)
         if value == INF:
             return INF, []
-        op_pre, op_cost = ex.op_pre, ex.op_cost
-        marked: set[int] = set()
-        seen: set[int] = set()
-        # A reached fact has a supporter unless it holds in the state (zero-cost operators
-        # reach facts at cost 0 too, so the cost alone does not say that).
-        stack = [f for f in targets if supporter[f] >= 0]
-        h = 0
-        while stack:
-            f = stack.pop()
-            if f in seen:
-                continue
-            seen.add(f)
-            i = supporter[f]
-            if i in marked:
-                continue
-            marked.add(i)
-            h += op_cost[i]
-            for p in op_pre[i]:
-                if supporter[p] >= 0 and p not in seen:
-                    stack.append(p)
+        h, marked = relaxed_plan(ex, supporter, targets)
         if not want_preferred:
             return h, []
         masks = self._masks
@@ -324,6 +305,36 @@ class HFF(Heuristic):
             if state & pre == pre and not state & neg:
                 preferred.append(i)
         return h, preferred
+
+
+def relaxed_plan(exploration: RelaxedExploration, supporter: Sequence[int],
+                 targets: Iterable[int]) -> tuple[float, set[int]]:
+    """``(cost, operators)`` of the relaxed plan for ``targets`` along ``supporter``.
+
+    Unlike a sum of fact costs it counts an operator shared by several targets once, which is
+    what tells apart goal bindings that share a trip (open the stove once, for two items).
+    """
+    op_pre, op_cost = exploration.op_pre, exploration.op_cost
+    marked: set[int] = set()
+    seen: set[int] = set()
+    # A reached fact has a supporter unless it holds in the state (zero-cost operators
+    # reach facts at cost 0 too, so the cost alone does not say that).
+    stack = [f for f in targets if supporter[f] >= 0]
+    h = 0
+    while stack:
+        f = stack.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        i = supporter[f]
+        if i in marked:
+            continue
+        marked.add(i)
+        h += op_cost[i]
+        for p in op_pre[i]:
+            if supporter[p] >= 0 and p not in seen:
+                stack.append(p)
+    return h, marked
 
 
 HEURISTICS: dict[str, type[Heuristic]] = {"max": HMax, "add": HAdd, "ff": HFF}
@@ -343,6 +354,13 @@ def fact_costs(task: Task, state: int, additive: bool,
     """Every fact's relaxed cost from ``state`` (hadd if ``additive``, else hmax; ``inf`` if
     unreachable), computed to the fixpoint. The regression planner's one forward computation.
     ``exploration``: the task's tables, if the caller has them already."""
+    return fact_costs_and_supporters(task, state, additive, exploration)[0]
+
+
+def fact_costs_and_supporters(task: Task, state: int, additive: bool,
+                              exploration: RelaxedExploration | None = None
+                              ) -> tuple[list[float], list[int]]:
+    """``fact_costs`` and, per fact, the operator that gave it its cost (-1: none)."""
     exploration = exploration or RelaxedExploration(task)
-    cost, _ = exploration.explore(state, additive, stop_early=False)
-    return [INF if c >= _UNREACHED else c for c in cost]
+    cost, supporter = exploration.explore(state, additive, stop_early=False)
+    return [INF if c >= _UNREACHED else c for c in cost], supporter

@@ -38,11 +38,18 @@ from dataclasses import replace
 from itertools import count
 
 from symplan.planners.base import Planner, plan_result
-from symplan.planners.heuristics import INF, RelaxedExploration, fact_costs, state_facts
+from symplan.planners.heuristics import (
+    INF,
+    RelaxedExploration,
+    fact_costs_and_supporters,
+    relaxed_plan,
+    state_facts,
+)
 from symplan.planners.result import SearchResult, SearchStats, Status
 from symplan.task import Task, mask_of
 
 MODES = ("greedy", "wastar")
+BINDING_POOL = 4  # plans > 1: rank this many times max_binding_choices bindings by relaxed plan
 _MAX_BINDING_NODES = 200_000  # bound on the partial bindings the goal-group search expands
 H2_MAX_OPERATORS = 30_000  # beyond this h^2 may take seconds; rely on the task's own mutexes
 H2_PROBE_EXPANSIONS = 2000  # h2="auto": search this long with the task's mutexes before h^2
@@ -114,7 +121,13 @@ class RegressionPlanner(Planner):
         """Search from each binding choice in turn; also say whether ``max_expansions`` cut
         any attempt short."""
         space = RegressionSpace(task, additive=self.heuristic == "add", reachable=reachable)
-        choices, complete = space.goal_choices(self.max_binding_choices)
+        limit = self.max_binding_choices * (BINDING_POOL if self.plans > 1 else 1)
+        choices, complete = space.goal_choices(limit)
+        if self.plans > 1:
+            # Summed fact costs rank the bindings but miss shared trips (two items from the one
+            # cabinet opened anyway); among a wider pool, try first those whose relaxed plan is
+            # cheapest, the summed-cost order breaking ties.
+            choices.sort(key=lambda choice: space.relaxed_plan_cost(choice[0]))
         if not choices:
             # No consistent, relaxed-reachable way to pick the goal: proven unsolvable if the
             # enumeration was complete.
@@ -294,7 +307,8 @@ class RegressionSpace:
         n = self.num_facts = len(task.facts)
         self.init = task.init
         exploration = RelaxedExploration(task)
-        costs = fact_costs(task, task.init, additive, exploration)
+        costs, self.supporter = fact_costs_and_supporters(task, task.init, additive, exploration)
+        self.exploration = exploration
         self.cost = costs
         self.unreachable = mask_of(f for f in range(n) if costs[f] == INF)
         if reachable is not None:
@@ -354,6 +368,12 @@ class RegressionSpace:
             if pos & mask:
                 return max(level, 1 if extra else 0)
         return 1 if extra else 0
+
+    def relaxed_plan_cost(self, pos: int) -> float:
+        """The cost of a relaxed plan from the initial state to every fact of ``pos``."""
+        if pos & self.unreachable:
+            return INF
+        return relaxed_plan(self.exploration, self.supporter, state_facts(pos))[0]
 
     def consistent(self, pos: int, neg: int) -> bool:
         """No fact both required and forbidden, no known mutex pair, nothing unreachable."""

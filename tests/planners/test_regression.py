@@ -209,3 +209,30 @@ def test_plans_option_keeps_the_shortest_plan_over_binding_choices():
     assert first.solved and best.solved
     assert validate_plan(problem, best.plan).valid
     assert len(best.plan) < len(first.plan)
+
+
+def test_relaxed_plan_cost_counts_a_shared_operator_once():
+    # Both items need the cabinet opened: summed fact costs say 4, a relaxed plan 3.
+    facts = ["open", "a", "b"]
+    ops = [("open", [], ["open"], []), ("get-a", ["open"], ["a"], []),
+           ("get-b", ["open"], ["b"], [])]
+    task = make_task(facts, [], ["a", "b"], ops)
+    space = RegressionSpace(task, additive=True)
+    both = (1 << task.facts.index("a")) | (1 << task.facts.index("b"))
+    assert space.h(both, 0) == 4
+    assert space.relaxed_plan_cost(both) == 3
+
+
+def test_bindings_that_share_a_trip_are_tried_first():
+    """Two chickens onto the table and a poundcake into the stove: the chicken already in the
+    stove shares its trip; summed fact costs rank the one in the closed dishwasher first (a
+    10-step plan; lama-first finds 9), the relaxed plans see the shared trip."""
+    from symplan.validate import validate_plan
+    from symplan.world import HouseholdTask, household_problem
+
+    task = HouseholdTask(3, 5000202, "ON(chicken, kitchentable):2; INSIDE(poundcake, stove)",
+                         "normal", 200)
+    problem = household_problem(task, prune=True)[0]
+    result = RegressionPlanner(plans=8).solve(problem)
+    assert result.solved and validate_plan(problem, result.plan).valid
+    assert len(result.plan) <= 8
