@@ -25,7 +25,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Roll RUN's policy out in the household env (70-action limit; an infeasible "
         "action is a failed step) and report per split: success rate, goal-condition success "
         "(pooled over episodes), success weighted by oracle plan length over executed length; "
-        "mean and 95%% bootstrap interval over seeds.",
+        "mean and 95% bootstrap interval over seeds.",
         epilog=EXIT_CODES_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("run_dir", metavar="RUN",
                    help="training run directory (or a saved policy directory)")

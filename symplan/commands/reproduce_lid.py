@@ -31,7 +31,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "reproduce-lid", help="collect, train every LID variant x seeds, evaluate, compare",
         description="The LID reproduction: collect expert data, train every policy variant "
         "with several seeds, evaluate each on the four splits, and write the comparison table "
-        "(Markdown + JSON, mean and 95%% bootstrap interval over training seeds), contrasts "
+        "(Markdown + JSON, mean and 95% bootstrap interval over training seeds), contrasts "
         "and figures. Every stage is skipped when its output is complete, so rerunning the "
         "same command continues a killed reproduction or just regenerates the report.",
         epilog=EXIT_CODES_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
