@@ -11,7 +11,7 @@ the same settings, continues where it stopped)::
     RESULTS/                        comparison.md/json, contrasts.json, summary.md and figures
 
 A run is complete when ``RUN/policy/`` exists; an evaluation when ``RUN/eval/<split>/summary.json``
-has the requested episodes and seeds and is newer than the policy. Everything is written
+has the requested episodes and seeds (a run trained now is evaluated again). Everything is written
 atomically by the stages themselves.
 
 Why one job per (variant, seed) holding its training *and* its four evaluations: a run's
@@ -46,8 +46,8 @@ from symplan.atomic import write_text_atomic
 from symplan.errors import InputError
 
 LID_FAMILY = "lid"
-# Settings a rerun may change without changing any result.
-RERUN_MAY_CHANGE = {"workers", "threads", "collect_workers", "results"}
+# Settings a rerun may change without changing any result (a finished reproduction may move).
+RERUN_MAY_CHANGE = {"out", "workers", "threads", "collect_workers", "results"}
 # (label, a, b): the contrasts the summary reports as differences a - b with a 95% interval.
 CONTRASTS = (
     ("pretraining (LM ft - LM scratch)", "lid", "lid-scratch"),
@@ -238,16 +238,16 @@ def run_trained(run: Path) -> bool:
 
 
 def split_evaluated(run: Path, split: str, episodes: int, seeds: int) -> bool:
+    """The split's summary exists with these episodes and seeds (``run_job`` re-evaluates every
+    split of a run it has just trained, so a summary never outlives its policy)."""
     summary = run / "eval" / split / "summary.json"
-    weights = run / "policy" / "model.safetensors"
-    if not (summary.is_file() and weights.is_file()):
+    if not (summary.is_file() and run_trained(run)):
         return False
     try:
         data = json.loads(summary.read_text())
     except json.JSONDecodeError:
         return False
-    return (data.get("episodes") == episodes and data.get("seeds") == seeds
-            and summary.stat().st_mtime >= weights.stat().st_mtime)
+    return data.get("episodes") == episodes and data.get("seeds") == seeds
 
 
 def job_complete(job: Job) -> bool:
@@ -263,7 +263,8 @@ def run_job(job: Job, report: Callable[[tuple], None],
     from learned.train import train
 
     timings: dict[str, dict] = {}
-    if not run_trained(job.run):
+    trained_now = not run_trained(job.run)
+    if trained_now:
         wall, cpu = time.perf_counter(), time.process_time()
         result = train(job.train, resume=(job.run / "train.json").is_file(),
                        progress=lambda step, total, row: report(("train", job.key, step, total)),
@@ -275,7 +276,8 @@ def run_job(job: Job, report: Callable[[tuple], None],
             return {"status": "interrupted", "timings": timings}
         (job.run / "checkpoint.pt").unlink(missing_ok=True)  # policy/ is the finished run
     for split in job.splits:
-        if split_evaluated(job.run, split, job.eval_episodes, job.eval_seeds):
+        if not trained_now and split_evaluated(job.run, split, job.eval_episodes,
+                                               job.eval_seeds):
             continue
         if should_stop():
             return {"status": "interrupted", "timings": timings}
@@ -624,21 +626,29 @@ def _report(config: ReproConfig, jobs: Sequence[Job], done_keys: set[str],
         return
     results = config.results_dir
     table = compare_runs(runs, results)
-    # compare_runs draws one curve per run; with a dozen variants x seeds its legend buries the
-    # figure, so the learning curves shown are each variant's first seed.
-    learning_curves({v: dirs[0] / "log.csv" for v, dirs in runs.items()
-                     if (dirs[0] / "log.csv").is_file()}, results / "learning_curves.png")
-    groups = {"splits_lm.png": ("lid", "lid-scratch", "lid-nohist", "lid-scratch-nohist"),
-              "splits_encodings.png": ("lid", "lid-random-string", "lid-learned-goal",
-                                       "lid-learned-history", "lid-learned-obs",
-                                       "lid-learned-all"),
-              "splits_baselines.png": ("lid", "lid-scratch", "mlp-n", "mlp-1", "lstm")}
-    figures = ["splits.png", "learning_curves.png"]
-    for name, members in groups.items():
+    # compare_runs draws one curve per run; with a dozen variants x seeds (and step counts that
+    # differ by family) its legend buries the figure, so the learning curves shown are each
+    # variant's first seed, one figure per group; learning_curves.png is the LM ft/scratch one.
+    groups = {"lm": ("lid", "lid-scratch", "lid-nohist", "lid-scratch-nohist"),
+              "encodings": ("lid", "lid-random-string", "lid-learned-goal",
+                            "lid-learned-history", "lid-learned-obs", "lid-learned-all"),
+              "baselines": ("lid", "lid-scratch", "mlp-n", "mlp-1", "lstm")}
+    figures = ["splits.png"]
+    for group, members in groups.items():
         subset = {v: table[v] for v in members if v in table}
         if len(subset) >= 2:
-            split_bars(subset, results / name)
-            figures.append(name)
+            split_bars(subset, results / f"splits_{group}.png")
+            figures.append(f"splits_{group}.png")
+    first_logs = {v: dirs[0] / "log.csv" for v, dirs in runs.items()
+                  if (dirs[0] / "log.csv").is_file()}
+    lm_logs = {v: first_logs[v] for v in groups["lm"] if v in first_logs}
+    learning_curves(lm_logs if len(lm_logs) >= 2 else first_logs, results / "learning_curves.png")
+    figures.append("learning_curves.png")
+    for group in ("encodings", "baselines"):
+        logs = {v: first_logs[v] for v in groups[group] if v in first_logs}
+        if len(logs) >= 2:
+            learning_curves(logs, results / f"learning_curves_{group}.png")
+            figures.append(f"learning_curves_{group}.png")
     rows = contrasts(table)
     validation = validation_summary(runs)
     write_text_atomic(results / "contrasts.json", json.dumps(rows, indent=2) + "\n")

@@ -104,7 +104,7 @@ class GroundedExecutor:
         self.rng = np.random.default_rng(seed)
         self.geo: GeometricScene = build_scene(world.scene, state, client=client, gui=gui,
                                                rng=self.rng)
-        self.robot = MobileManipulator(self.geo.client, rng=np.random.default_rng(0))
+        self.robot = MobileManipulator(self.geo.client)  # self-collision pairs cached
         self.planner = MotionPlanner(config or MotionConfig())
         self.manipulator = Manipulator(self.geo, self.robot, self.planner, self.rng)
         self.render_size = _size(render_size)

@@ -29,6 +29,7 @@ from symplan.world.scene import SURFACE_MARGIN, WALL, Furniture
 
 INSET = 0.002
 PLINTH = 0.12  # metres: no interior level lower than this above the floor
+BASIN_DEPTH = 0.20  # metres: a sink's basin, rim to bottom
 PANEL = 0.02  # side, back, shelf thickness
 DOOR = 0.02  # leaf thickness
 OPEN_ANGLE = math.pi / 2
@@ -85,6 +86,16 @@ class FurnitureModel:
 
     def regions_for(self, relation: str) -> tuple[Region, ...]:
         return tuple(r for r in self.regions if r.relation == relation)
+
+    def open_top(self, relation: str) -> bool:
+        """Whether ``relation`` regions are reached from above, as a surface is: an inside
+        without doors whose free height reaches over the piece's top (a sink's basin), not
+        a shelf entered from the front."""
+        if relation == "on":
+            return True
+        top = self.piece.size[2] / 2
+        return not self.leaves and any(r.center[2] + r.clearance > top + 0.05
+                                       for r in self.regions_for(relation))
 
 
 def furniture_model(piece: Furniture) -> FurnitureModel:
@@ -236,8 +247,14 @@ def _handle_z(piece: Furniture, h: float) -> float:
 
 
 def _sink(piece: Furniture, d: float, w: float, h: float) -> FurnitureModel:
-    """A cabinet whose top holds a basin (low-y side, ``inside``) and a drainboard (``on``)."""
+    """A cabinet whose top holds a basin (low-y side, ``inside``) and a drainboard (``on``).
+
+    The basin is ``BASIN_DEPTH`` deep at most, as kitchen sinks are (18-25 cm): the class's
+    interior would make it 40 cm, deeper than a hand reaching down from above gets with its
+    wrist still over the rim. It is open at the top only, so hands go in from above
+    (``FurnitureModel.open_top``)."""
     bottom, _top, _ = _levels(piece, h)
+    bottom = max(bottom, h / 2 - BASIN_DEPTH)
     basin_w = 0.6 * w
     split = -w / 2 + basin_w
     rim = 0.03

@@ -148,6 +148,10 @@ class GeometricConstraints:
                 # Nothing in there can be reached: stop trying item after item.
                 self._add(Exclusion(("grab", "*", holder), kind,
                                     f"{len(failed_items)} items of {holder} out of reach"))
+        elif kind == "hands":
+            # No free hand for it: excluded while the hands hold what they hold now
+            # (``update`` forgets it once something is put down), so the planner frees one.
+            self._add(Exclusion(act, kind, reason, holding=frozenset(state.held().values())))
         else:
             # Exactly this action: a walk from elsewhere, or the same door after the agent
             # came back from another stance, may still work.

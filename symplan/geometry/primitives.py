@@ -31,6 +31,8 @@ from symplan.geometry.motion import (
 from symplan.geometry.robot import (
     CHASSIS,
     CHASSIS_Z,
+    GRASP_LINK,
+    HAND_LINK,
     LIFT_RANGE,
     MOUNT_X,
     MOUNT_Y,
@@ -261,7 +263,7 @@ def reach_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
     nearest = piece.size[0] / 2 + min_gap + forward  # base x (furniture frame) at the gap
     steps = [(lateral, dyaw) for lateral in (0.0, 0.08, -0.08, 0.16, -0.16, 0.25, -0.25,
                                              0.34, -0.34)
-             for dyaw in (0.0, 0.2, -0.2, 0.4, -0.4)]
+             for dyaw in (0.0, 0.2, -0.2, 0.4, -0.4, 0.6, -0.6, 0.8, -0.8)]
     steps.sort(key=lambda c: abs(c[0]) + 0.5 * abs(c[1]))
     out: list[tuple[float, float, float]] = []
     for reach in reaches:  # one stance per reach: the cheapest free one
@@ -403,17 +405,29 @@ def world_grasps(geo: GeometricScene, item: str, furniture: str | None,
         a = world[:3, 2]
         into = float(np.dot(a, -front))
         if relation == "inside":
-            # Straight in from the front, or from above where the shelf leaves room for the
-            # hand over the item (the checker decides).
-            ok = (into > 0.75 and abs(a[2]) < 0.5) or a[2] < -0.85
+            # Straight in from the front (level or pitched down), or from above where the
+            # shelf leaves room for the hand over the item (the checker decides).
+            ok = (into > 0.6 and -0.8 < a[2] < 0.3) or a[2] < -0.85
         else:
-            ok = a[2] < -0.85 or (into > 0.6 and abs(a[2]) < 0.5)
+            ok = a[2] < -0.85 or (into > 0.6 and -0.8 < a[2] < 0.3)
         if ok:
             out.append((g, world))
-    # Into a container: straight in first, then top-down. On a surface: top-down first (a
-    # hand coming in level with a low item has its wrist in the surface).
+    # Into a container: straight in first, then pitched, then top-down. On a surface:
+    # top-down first, then pitched (a hand coming in level with a low item has its wrist in
+    # the surface). Among equals (a dish's rim pinches from above), the grasp point nearest
+    # the front.
     down = 0.5 if relation == "inside" else 2.0
-    out.sort(key=lambda gw: -float(np.dot(gw[1][:3, 2], -front)) - down * float(-gw[1][2, 2]))
+    tilt = 0.4 if relation == "inside" else 0.0
+    center = pose[:3, 3]
+
+    def rank(gw: tuple[Grasp, np.ndarray]) -> float:
+        a, p = gw[1][:3, 2], gw[1][:3, 3]
+        score = float(np.dot(a, -front)) + down * float(-a[2])
+        if a[2] > -0.85:
+            score -= tilt * abs(float(a[2]))
+        return -score - 2.0 * float(np.dot(p - center, front))
+
+    out.sort(key=rank)
     return out
 
 
@@ -459,6 +473,21 @@ def ik_chain(robot: MobileManipulator, side: str, poses: list[np.ndarray],
     return None
 
 
+def hand_clear(geo: GeometricScene, robot: MobileManipulator, grasp_world: np.ndarray,
+               ignore: frozenset[str] = frozenset()) -> bool:
+    """Whether the open hand with its gripper at ``grasp_world`` touches nothing in the
+    scene (``ignore`` excepted): a test without inverse kinematics that sorts out spots and
+    grasps no arm configuration can use."""
+    chain = robot.chain
+    hand = grasp_world @ tf.invert(chain.after7[GRASP_LINK]) @ chain.after7[HAND_LINK]
+    objs = []
+    for shape in chain.shapes[HAND_LINK]:
+        obj = col.fcl.CollisionObject(shape.geometry(), col.fcl.Transform())
+        col.set_pose(obj, hand @ shape.local)
+        objs.append(obj)
+    return not geo.collides(objs, ignore)
+
+
 def straight(planner: MotionPlanner, checker: ArmChecker, a: np.ndarray, b: np.ndarray,
              what: str) -> MotionPath:
     line = planner.arm_segment(a, b)
@@ -496,10 +525,25 @@ def carry_config(geo: GeometricScene, robot: MobileManipulator, side: str, grasp
                 if q is None:
                     continue
                 checker = ArmChecker(geo, robot, side)
-                if checker.valid(q):
+                if checker.valid(q) and _free_at_travel_lift(geo, robot, side, q):
                     return q
     raise PrimitiveFailure("carry", f"no way to carry {item} upright in the {side} hand "
                                     f"(tried {tried} holds)")
+
+
+def _free_at_travel_lift(geo: GeometricScene, robot: MobileManipulator, side: str,
+                         q: np.ndarray) -> bool:
+    """Whether arm ``side`` at ``q`` is also free with the torso at travel height: a carried
+    item is driven around at that height next, and a hold that fits where the robot took
+    the item (high, over a counter) may put the item into the stove beside it lower down."""
+    saved = robot.lift
+    if abs(saved - TRAVEL_LIFT) < 1e-6:
+        return True
+    try:
+        robot.set_lift(TRAVEL_LIFT)
+        return ArmChecker(geo, robot, side).valid(q)
+    finally:
+        robot.set_lift(saved)
 
 
 def tuck_or_carry(geo: GeometricScene, robot: MobileManipulator, side: str,
@@ -591,20 +635,27 @@ class Manipulator:
         if done():
             return
         x, y, yaw = (float(v) for v in robot.base)
-        path = [robot.base.copy()]
-        for k in range(1, int(most / step) + 1):
-            d = k * step
-            pose = (x - d * math.cos(yaw), y - d * math.sin(yaw), yaw)
-            robot.set_base(*pose)
-            if any(col.any_collision(geo.manager, obj) for obj in robot.body_objects.values()) \
-                    or not all(ArmChecker(geo, robot, side).valid(arm.q)
-                               for side, arm in robot.arms.items()):
-                break  # backing out is blocked: the planner says what is in the way
-            path.append(np.array(pose))
-            if done():
-                motion.segments.append(Segment("base", np.array(path)))
-                return
-        robot.set_base(x, y, yaw)  # nothing gained: stay, and let the caller's check speak
+        c, s = math.cos(yaw), math.sin(yaw)
+        # Straight back first; then back and aside, and aside (a piece beside the robot,
+        # a stove next to the counter it took something from, is not left by backing up).
+        for back, aside in ((1.0, 0.0), (0.7, 0.7), (0.7, -0.7), (0.0, 1.0), (0.0, -1.0)):
+            dx, dy = -back * c - aside * s, -back * s + aside * c
+            path = [robot.base.copy()]
+            for k in range(1, int(most / step) + 1):
+                d = k * step
+                pose = (x + d * dx, y + d * dy, yaw)
+                robot.set_base(*pose)
+                if any(col.any_collision(geo.manager, obj)
+                       for obj in robot.body_objects.values()) \
+                        or not all(ArmChecker(geo, robot, side).valid(arm.q)
+                                   for side, arm in robot.arms.items()):
+                    break  # blocked this way: try the next
+                path.append(np.array(pose))
+                if done():
+                    motion.segments.append(Segment("base", np.array(path)))
+                    return
+            robot.set_base(x, y, yaw)
+        # Nothing gained: stay, and let the caller's check speak.
 
     def _travel_posture(self, motion: Motion) -> None:
         """Both arms in their tuck/carry configuration and the torso at travel height."""
@@ -671,7 +722,11 @@ class Manipulator:
         geo = self.geo
         relation = "inside" if geo.support_of(item) and geo.support_of(item)[1] == "inside" \
             else "on"
-        grasps = world_grasps(geo, item, furniture, relation)
+        relation = reach_relation(geo, furniture, relation)
+        # Grasps whose open hand would already be in a shelf, a wall or a neighbour are no
+        # use: leaving them out here lets the IK budget go to those that can work.
+        grasps = [gw for gw in world_grasps(geo, item, furniture, relation)
+                  if hand_clear(geo, self.robot, gw[1], frozenset({item}))]
         if not grasps:
             raise PrimitiveFailure("grasp", f"no grasp of {item} can be reached from the front "
                                             f"of {furniture}")
@@ -690,7 +745,7 @@ class Manipulator:
                 # Staging and pre-grasp must be free; the grasp itself may touch the item.
                 return (free if k < 2 else touching).valid(q) if k < 3 else True
 
-            for grasp, world in grasps[:6]:
+            for grasp, world in grasps[:8]:
                 lift = LIFT_ITEM if relation == "inside" else 0.05
                 poses = grab_poses(geo, furniture, world, relation, lift)
                 qs = ik_chain(self.robot, side, poses, self.rng, valid=valid)
@@ -758,13 +813,19 @@ class Manipulator:
         shape = geo.shapes[item]
         a_item = grasp.item_T_grasp[:3, 2]
         front = geo.front(furniture)
-        side_grasp = abs(a_item[2]) < 0.5
+        side_grasp = abs(a_item[2]) < 0.85  # level or pitched: the approach has a heading
+        reach = reach_relation(geo, furniture, relation)
+        raise_by = LIFT_ITEM if reach == "inside" else 0.05
 
         def accept(pose: np.ndarray) -> bool:
             if side_grasp:
                 a = pose[:3, :3] @ a_item
-                if float(np.dot(a[:2], -front)) < 0.8:
+                if float(np.dot(a[:2], -front)) < 0.8 * float(np.linalg.norm(a[:2])):
                     return False
+            # The hand (open fingers included) must fit where it lets go from: a spot
+            # near a basin's wall or a shelf's side can hold the item but not the hand.
+            if not hand_clear(geo, robot, shifted(pose @ grasp.item_T_grasp, 0.0, raise_by)):
+                return False
             moved, turned = geo.settle_drift(item, pose)
             return moved <= STABLE_DRIFT[0] and turned <= STABLE_DRIFT[1]
 
@@ -781,6 +842,7 @@ class Manipulator:
             raise PrimitiveFailure("no_space", f"no free, stable spot for {item} {where} "
                                                f"{furniture}")
         target_z = float(spots[0][2, 3])
+        relation = reach  # from here on: how the hand reaches it
         stances = reach_stances(geo, robot, furniture, spots[0][:3, 3], side,
                                 reaches_for(robot, target_z, relation),
                                 count=self.approach_tries)
@@ -794,7 +856,6 @@ class Manipulator:
 
             for spot in spots:
                 world = spot @ grasp.item_T_grasp
-                raise_by = LIFT_ITEM if relation == "inside" else 0.05
                 poses = place_poses(geo, furniture, world, relation, raise_by)
                 qs = ik_chain(robot, side, poses, self.rng, valid=valid)
                 if qs is None:
@@ -812,6 +873,7 @@ class Manipulator:
 
     @staticmethod
     def _place_yaws(a_item: np.ndarray, side_grasp: bool) -> list[float]:
+        # (a pitched approach has the heading of its horizontal part)
         if not side_grasp:
             return []
         # Headings in the furniture frame that make the approach point into the piece (the
@@ -959,11 +1021,15 @@ class Manipulator:
             point = (hinge @ np.array([-DOOR - 0.012, leaf.handle[1], leaf.handle[2], 1.0]))[:3]
             target = grasp_frame(point, hinge[:3, 0], np.array([0.0, 0.0, 1.0]))
         poses = [shifted(target, -PRE_GRASP), target]
-        qs = ik_chain(robot, side, poses, self.rng)
+        free = ArmChecker(geo, robot, side)
+        at_leaf = ArmChecker(geo, robot, side, ignore=frozenset({leaf_owner(furniture, k)}))
+        # A branch whose elbow is in the other arm (or what it carries) is no use: try the
+        # next one (the first IK solution is often that, with the other hand full).
+        qs = ik_chain(robot, side, poses, self.rng,
+                      valid=lambda i, q: (free if i == 0 else at_leaf).valid(q))
         if qs is None:
             raise PrimitiveFailure("unreachable", f"the {side} arm cannot reach the door of "
                                                   f"{furniture}")
-        free = ArmChecker(geo, robot, side)
         motion.add_path("arm", planner.plan_arm(geo, robot, side, qs[0], self.rng,
                                                 checker=free), side)
         robot.set_arm(side, qs[0])
@@ -1028,7 +1094,10 @@ class Manipulator:
             press = grasp_frame(point + front * 0.012 - front * 0.005, -front,
                                 np.array([0.0, 0.0, 1.0]))
             poses = [shifted(press, -PRE_GRASP), press]
-            qs = ik_chain(robot, side, poses, self.rng)
+            free = ArmChecker(geo, robot, side)
+            at_button = ArmChecker(geo, robot, side, ignore=frozenset({furniture}))
+            qs = ik_chain(robot, side, poses, self.rng,
+                          valid=lambda i, q: (free if i == 0 else at_button).valid(q))
             if qs is None:
                 raise PrimitiveFailure("unreachable", f"cannot reach the switch of {furniture}")
             free = ArmChecker(geo, robot, side)
@@ -1047,6 +1116,12 @@ class Manipulator:
 
         return self.at_furniture(furniture, float(point[2]), attempt, (0.1, -0.05, 0.25),
                                  gaps=(0.2, 0.6))
+
+
+def reach_relation(geo: GeometricScene, furniture: str, relation: str) -> str:
+    """How a hand reaches a spot ``relation`` the piece: "inside" for a shelf entered from
+    the front, "on" (from above) for a surface and for an open-topped inside (a basin)."""
+    return "on" if geo.models[furniture].open_top(relation) else relation
 
 
 def _aboves(relation: str) -> tuple[float, ...]:

@@ -13,7 +13,9 @@ Two kinematic models of each arm exist, and a test keeps them equal:
   one: it costs tens of microseconds and never touches the physics client.
 
 Self-collision filtering: pairs of arm links that touch in every sampled configuration (the
-adjacent ones) or never do are not checked; the rest are (``ArmChain.self_pairs``). A held item
+adjacent ones) or never do are not checked; the rest are (``ArmChain.self_pairs``). The pairs
+are a property of the robot model, not of a run: ``cached_self_pairs`` samples them once per
+process and model (URDF path and file stamp, seed, sample count). A held item
 is carried kinematically: its pose is the gripper's pose times the inverse grasp.
 """
 
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import fcl
@@ -137,6 +140,7 @@ def load_chain(client: BulletClient, body: int) -> ArmChain:
     shapes: dict[int, tuple[LinkShape, ...]] = {}
     for link in [-1, *range(ARM_JOINTS), HAND_LINK]:
         points = _collision_points(client, body, link)
+        fingers = np.zeros((0, 3))
         if link == HAND_LINK:
             # The hand's hull includes the open fingers: the gap between them is where a grasped
             # item goes, so nothing else may be there anyway.
@@ -145,9 +149,18 @@ def load_chain(client: BulletClient, body: int) -> ArmChain:
                 client.resetJointState(body, finger, FINGER_OPEN)
                 f = link_frame(finger)
                 pts = _collision_points(client, body, finger)
-                points = np.vstack([points, (to_hand @ f @ _homog(pts).T).T[:, :3]])
-        hulls[link] = np.asarray(trimesh.convex.convex_hull(points).vertices)
-        shapes[link] = fit_link_shapes(hulls[link])
+                fingers = np.vstack([fingers, (to_hand @ f @ _homog(pts).T).T[:, :3]])
+        hull = np.vstack([points, fingers])
+        hulls[link] = np.asarray(trimesh.convex.convex_hull(hull).vertices)
+        if link == HAND_LINK:
+            # The palm and the open fingers apart: one box around both would be as wide as the
+            # palm (21 cm) down to the fingertips, and a hand holding a plate's rim or a low
+            # item would always hit the shelf 10 cm below the fingers.
+            palm = np.asarray(trimesh.convex.convex_hull(points).vertices)
+            finger_hull = np.asarray(trimesh.convex.convex_hull(fingers).vertices)
+            shapes[link] = (fit_link_shape(palm), fit_link_shape(finger_hull))
+        else:
+            shapes[link] = fit_link_shapes(hulls[link])
     lower = np.array([client.getJointInfo(body, j)[8] for j in range(ARM_JOINTS)])
     upper = np.array([client.getJointInfo(body, j)[9] for j in range(ARM_JOINTS)])
     return ArmChain(fixed, after7, hulls, shapes, lower, upper)
@@ -293,6 +306,35 @@ def compute_self_pairs(chain: ArmChain, rng: np.random.Generator, samples: int =
             if fcl.collide(objs[a], objs[b], fcl.CollisionRequest(), fcl.CollisionResult()):
                 counts[(a, b)] += 1
     return [pair for pair, n in counts.items() if 0 < n < 0.9 * samples]
+
+
+PANDA_URDF = Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
+SELF_PAIR_SEED = 0
+SELF_PAIR_SAMPLES = 300
+
+
+def _model_key(urdf: Path) -> tuple[str, int, int, int, int]:
+    """What the self-collision pairs depend on: the model file (path, size, modification
+    time: an edited URDF gets new pairs), the sampling seed and the sample count."""
+    st = urdf.stat()
+    return str(urdf), st.st_size, st.st_mtime_ns, SELF_PAIR_SEED, SELF_PAIR_SAMPLES
+
+
+@lru_cache(maxsize=8)
+def cached_self_pairs(urdf: str, size: int, mtime_ns: int, seed: int, samples: int
+                      ) -> tuple[tuple[int, int], ...]:
+    """``compute_self_pairs`` of the arm in ``urdf``, once per process and model: every
+    grounded run builds a robot, and the pairs depend on the model only. Pure in its (immutable)
+    arguments; it loads the arm in a private DIRECT client that it closes again, so no
+    physics client is shared or kept. ``size`` and ``mtime_ns`` only key the cache."""
+    del size, mtime_ns
+    client = BulletClient(connection_mode=pb.DIRECT)
+    try:
+        body = client.loadURDF(urdf, useFixedBase=True)
+        chain = load_chain(client, body)
+        return tuple(compute_self_pairs(chain, np.random.default_rng(seed), samples))
+    finally:
+        client.disconnect()
 
 
 def _dls(chain: ArmChain, q: np.ndarray, goal: np.ndarray, lower: np.ndarray,
@@ -522,12 +564,15 @@ class MobileManipulator:
     """Base pose (x, y, yaw), torso lift, two arms. Mutating methods keep PyBullet in step."""
 
     def __init__(self, client: BulletClient, rng: np.random.Generator | None = None) -> None:
+        """``rng``: draw the self-collision pairs afresh from it; without one (the usual case)
+        they come from ``cached_self_pairs``, sampled once per process with seed 0."""
         self.client = client
-        rng = rng if rng is not None else np.random.default_rng(0)
-        probe = client.loadURDF(str(Path(pybullet_data.getDataPath()) / "franka_panda" /
-                                    "panda.urdf"), useFixedBase=True)
+        probe = client.loadURDF(str(PANDA_URDF), useFixedBase=True)
         chain = load_chain(client, probe)
-        chain.self_pairs = compute_self_pairs(chain, rng)
+        if rng is None:
+            chain.self_pairs = list(cached_self_pairs(*_model_key(PANDA_URDF)))
+        else:
+            chain.self_pairs = compute_self_pairs(chain, rng)
         client.removeBody(probe)
         self.chain = chain
         self.arms = {side: Arm(client, side, chain) for side in HANDS}

@@ -140,7 +140,7 @@ def parts_bounds(parts: list[Part]) -> np.ndarray:
 
 # Which generated shape each shipped class gets; anything else is a "box".
 ITEM_FAMILIES = {
-    "plate": "disc", "pancake": "disc", "bowl": "disc",
+    "plate": "dish", "pancake": "disc", "bowl": "dish",
     "waterglass": "cylinder", "candle": "cylinder", "cupcake": "cupcake", "mug": "mug",
     "wineglass": "goblet", "cutleryfork": "fork", "apple": "sphere", "banana": "rod",
     "toothbrush": "rod", "chicken": "tray", "pillow": "cushion",
@@ -207,7 +207,11 @@ def item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
     bottom = -sz / 2
     parts: list[Part]
     grasps: list[Grasp]
-    if family == "disc":
+    if family == "dish":
+        r = min(sx, sy) / 2
+        parts = _dish_parts(r, sz, color)
+        grasps = _dish_grasps(r, sz / 2)
+    elif family == "disc":
         r = min(sx, sy) / 2
         parts = [cylinder(r, sz, color=color)]
         grasps = _rim_grasps(r, 0.0, sz)
@@ -311,15 +315,24 @@ def _pair(point, approach, closing, width, label) -> list[Grasp]:
             Grasp(grasp_frame(point, approach, -closing), width, label + "~")]
 
 
-def _side_grasps(width: float, z: float, center=(0.0, 0.0), n: int = 8) -> list[Grasp]:
-    """Horizontal approaches toward a vertical axis, fingers closing horizontally."""
+SIDE_PITCHES = (0.0, math.radians(40))  # approach angles below horizontal of side grasps
+
+
+def _side_grasps(width: float, z: float, center=(0.0, 0.0), n: int = 8,
+                 pitches: tuple[float, ...] = SIDE_PITCHES) -> list[Grasp]:
+    """Approaches toward a vertical axis, level or pitched down (the wrist above the item:
+    into a basin, or onto a low item over a counter's edge), fingers closing horizontally
+    across the axis, so the contacts are the same two points whatever the pitch."""
     if width > MAX_GRASP_WIDTH:
         return []
     out: list[Grasp] = []
-    for k in range(n):
-        th = 2 * math.pi * k / n
-        out += _pair((center[0], center[1], z), (-math.cos(th), -math.sin(th), 0.0),
-                     (-math.sin(th), math.cos(th), 0.0), width, f"side{k}")
+    for pitch in pitches:
+        c, s = math.cos(pitch), math.sin(pitch)
+        tag = "" if pitch == 0.0 else f"p{round(math.degrees(pitch))}"
+        for k in range(n):
+            th = 2 * math.pi * k / n
+            out += _pair((center[0], center[1], z), (-c * math.cos(th), -c * math.sin(th), -s),
+                         (-math.sin(th), math.cos(th), 0.0), width, f"side{k}{tag}")
     return out
 
 
@@ -369,6 +382,44 @@ def _rim_grasps(radius: float, z: float, thickness: float, n: int = 8) -> list[G
         d = (math.cos(th), math.sin(th))
         point = ((radius - depth) * d[0], (radius - depth) * d[1], z)
         out += _pair(point, (-d[0], -d[1], 0), (0, 0, 1), thickness, f"rim{k}")
+    return out
+
+
+DISH_WALL = 0.01  # radial thickness of a dish's rim wall
+DISH_BASE = 0.006  # thickness of its floor
+DISH_SEGMENTS = 12  # boxes the rim wall is built from (PyBullet has no ring primitive)
+DISH_PINCH = 0.012  # how far below the rim's top the fingers' closing line runs
+
+
+def _dish_parts(r: float, height: float, color) -> list[Part]:
+    """A plate or bowl as what it is, a shallow dish: a thin floor inside a rim wall that
+    stands up to the full height. The rim is what a hand pinches (one finger in the well, one
+    outside), and the well is the room the inner finger needs; a solid disc has neither.
+    The wall is a ring of boxes: PyBullet turns a dynamic mesh into its convex hull."""
+    bottom = -height / 2
+    rc = r - DISH_WALL / 2
+    seg = 2 * rc * math.tan(math.pi / DISH_SEGMENTS) + 0.002  # closes the corners
+    parts = [cylinder(r - DISH_WALL, DISH_BASE, at=(0, 0, bottom + DISH_BASE / 2), color=color)]
+    for k in range(DISH_SEGMENTS):
+        th = 2 * math.pi * k / DISH_SEGMENTS
+        parts.append(box(DISH_WALL, seg, height, at=(rc * math.cos(th), rc * math.sin(th), 0.0),
+                         rotation=tf.rot_z(th), color=color))
+    return parts
+
+
+def _dish_grasps(r: float, top: float, n: int = 8) -> list[Grasp]:
+    """Rim pinches from above: the hand comes down over the rim and closes radially across
+    the wall, ``DISH_PINCH`` below its top, as a person takes a plate off a shelf by its edge.
+    The fingertips (11 mm past the closing line) stay over the dish's floor, and the hand's
+    open fingers (7 cm either side across the wall) stay within the dish's height of the
+    support: nothing needs room under or beside the dish but the outer finger."""
+    rc = r - DISH_WALL / 2
+    out: list[Grasp] = []
+    for k in range(n):
+        th = 2 * math.pi * k / n
+        d = (math.cos(th), math.sin(th), 0.0)
+        out += _pair((rc * d[0], rc * d[1], top - DISH_PINCH), (0, 0, -1), d, DISH_WALL,
+                     f"rim{k}")
     return out
 
 

@@ -92,3 +92,43 @@ def test_attached_item_follows_the_gripper(robot):
 def _empty_scene():
     from symplan.world import load_scene
     return load_scene(1)
+
+
+def test_self_pairs_are_sampled_once_per_model(robot):
+    """Building a robot reuses the pairs sampled for its URDF; they equal a fresh sampling
+    with the same seed, and a robot given its own generator samples afresh."""
+    from symplan.geometry.robot import (
+        PANDA_URDF,
+        _model_key,
+        cached_self_pairs,
+        compute_self_pairs,
+    )
+
+    key = _model_key(PANDA_URDF)
+    hits = cached_self_pairs.cache_info().hits
+    client = BulletClient(pb.DIRECT)
+    try:
+        again = MobileManipulator(client)
+        assert cached_self_pairs.cache_info().hits > hits
+        assert again.chain.self_pairs == robot.chain.self_pairs
+        assert tuple(again.chain.self_pairs) == cached_self_pairs(*key)
+        fresh = compute_self_pairs(again.chain, np.random.default_rng(0))
+        assert fresh == list(cached_self_pairs(*key))
+    finally:
+        client.disconnect()
+
+
+def test_hand_is_a_palm_and_a_narrower_finger_box(robot):
+    """The open fingers are boxed apart from the palm: near the fingertips the hand is as
+    wide as the open fingers, not as the palm (what lets a hand pinch a plate's rim)."""
+    palm, fingers = robot.chain.shapes[HAND_LINK]
+    assert palm.kind == fingers.kind == "box"
+    assert fingers.dims[1] < 0.75 * palm.dims[1]
+    # Both boxes contain the hand's collision hull points that belong to them: every hull
+    # vertex is inside one of the two boxes.
+    hull = robot.chain.hulls[HAND_LINK]
+    inside = np.zeros(len(hull), bool)
+    for shape in (palm, fingers):
+        local = (np.linalg.inv(shape.local) @ np.c_[hull, np.ones(len(hull))].T).T[:, :3]
+        inside |= np.all(np.abs(local) <= np.array(shape.dims) / 2 + 1e-6, axis=1)
+    assert inside.all()

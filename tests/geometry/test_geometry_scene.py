@@ -101,3 +101,45 @@ def test_a_full_holder_has_no_spot(world1):
         shape = item_shape("pillow", world1.catalogue["pillow"].size)
         rng = np.random.default_rng(0)
         assert find_spot(geo, "microwave_1", "inside", shape, rng) is None
+
+
+def test_dish_rim_can_be_pinched_on_a_shelf(world1):
+    """A plate is a dish (floor inside a rim wall); a rim pinch from above keeps the open
+    hand clear of the shelf it stands on, and the plate stands stable there."""
+    from symplan.geometry.primitives import hand_clear
+    from symplan.geometry.robot import MobileManipulator
+
+    state = world1.initial_state(seed=2)
+    rng = np.random.default_rng(5)
+    with build_scene(world1.scene, state, rng=rng) as geo:
+        robot = MobileManipulator(geo.client)
+        shape = item_shape("plate", world1.catalogue["plate"].size)
+        assert shape.family == "dish" and len(shape.parts) > 2
+        pose = find_spot(geo, "cabinet_1", "inside", shape, rng)
+        assert pose is not None
+        add_item(geo, "probe_plate", "plate", pose)
+        moved, turned = geo.settle_drift("probe_plate", pose)
+        assert moved < 0.01 and turned < 0.1
+        clear = [g for g in shape.grasps
+                 if hand_clear(geo, robot, pose @ g.item_T_grasp, frozenset({"probe_plate"}))]
+        assert clear, "some rim pinch fits"
+        # Not if the fingers close through the shelf: the same grasps 3 cm lower collide.
+        low = tf.translation(0, 0, -0.03) @ pose
+        assert not any(hand_clear(geo, robot, low @ g.item_T_grasp,
+                                  frozenset({"probe_plate"})) for g in shape.grasps)
+
+
+def test_sink_basin_is_reached_from_above(world1):
+    """The basin is open at the top only and at most BASIN_DEPTH deep; shelves are not."""
+    from symplan.geometry.furniture import BASIN_DEPTH
+
+    with build_scene(world1.scene, None) as geo:
+        sinks = [f for f in geo.models if f.startswith("sink")]
+        assert sinks
+        for fid in sinks:
+            model = geo.models[fid]
+            assert model.open_top("inside")
+            (basin,) = model.regions_for("inside")
+            assert model.piece.size[2] / 2 - basin.center[2] <= BASIN_DEPTH + 0.01
+        for fid in ("cabinet_1", "fridge_1", "bookshelf_1"):
+            assert not geo.models[fid].open_top("inside")
