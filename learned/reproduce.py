@@ -671,9 +671,11 @@ def summary_markdown(config: ReproConfig, table: dict, rows: list[dict],
     done = sum(len(v) for v in runs.values())
     machine = timings.get("machine", {})
     lines = ["# LID reproduction: results", ""]
-    last = timings["invocations"][-1] if timings["invocations"] else {}
-    if last.get("command"):
-        lines += ["Command:", "", "```", last["command"], "```", ""]
+    invocations = [i for i in timings["invocations"] if i.get("command")]
+    if invocations:
+        lines += ["Invocations (a rerun continues or only re-reports):", "", "```"]
+        lines += [f"# {i['started']}, {i.get('wall_s', 0):.0f} s, load {i.get('load_before')}\n"
+                  f"{i['command']}" for i in invocations] + ["```", ""]
     lines += [f"Runs complete: {done} of {total_runs} (variants x training seeds); report "
               f"written {_now()}.", ""]
     if skipped:
