@@ -35,6 +35,7 @@ from pybullet_utils.bullet_client import BulletClient
 
 from symplan.geometry import collision as col
 from symplan.geometry import transforms as tf
+from symplan.geometry.client import connect
 from symplan.geometry.shapes import Grasp, ItemShape
 
 HANDS = ("right", "left")
@@ -328,7 +329,7 @@ def cached_self_pairs(urdf: str, size: int, mtime_ns: int, seed: int, samples: i
     arguments; it loads the arm in a private DIRECT client that it closes again, so no
     physics client is shared or kept. ``size`` and ``mtime_ns`` only key the cache."""
     del size, mtime_ns
-    client = BulletClient(connection_mode=pb.DIRECT)
+    client = connect()
     try:
         body = client.loadURDF(urdf, useFixedBase=True)
         chain = load_chain(client, body)

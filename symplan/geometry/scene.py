@@ -20,8 +20,6 @@ edge. A piece flush against an interior wall loses the few centimetres that are 
 from __future__ import annotations
 
 import math
-import os
-import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -31,6 +29,7 @@ from pybullet_utils.bullet_client import BulletClient
 from symplan.errors import SymplanError
 from symplan.geometry import collision as col
 from symplan.geometry import transforms as tf
+from symplan.geometry.client import connect
 from symplan.geometry.furniture import DOOR, INSET, STILE, FurnitureModel, Region, furniture_model
 from symplan.geometry.shapes import ItemShape, Part, item_shape, visual_arrays
 from symplan.world.placement import slot_position
@@ -260,25 +259,6 @@ def owner_base(owner: str) -> str:
 
 
 # ================================================================================ building
-
-def connect(gui: bool = False) -> BulletClient:
-    """A new PyBullet client, without the ``argv[0]=`` line the C library prints on connect.
-
-    That line goes to file descriptor 1 from C, past ``sys.stdout``, and would corrupt the output
-    of commands that print a plan or JSON; so fd 1 points at /dev/null for the call.
-    """
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
-            try:
-                return BulletClient(connection_mode=pb.GUI if gui else pb.DIRECT)
-            finally:
-                os.dup2(saved, 1)
-    finally:
-        os.close(saved)
-
 
 def build_scene(scene: Scene, state: WorldState | None = None, client: BulletClient | None = None,
                 gui: bool = False, rng: np.random.Generator | None = None) -> GeometricScene:

@@ -143,3 +143,11 @@ def test_sink_basin_is_reached_from_above(world1):
             assert model.piece.size[2] / 2 - basin.center[2] <= BASIN_DEPTH + 0.01
         for fid in ("cabinet_1", "fridge_1", "bookshelf_1"):
             assert not geo.models[fid].open_top("inside")
+
+
+def test_clients_connect_without_writing_to_stdout(capfd):
+    from symplan.geometry.client import connect
+
+    client = connect()
+    client.disconnect()
+    assert "argv" not in capfd.readouterr().out
