@@ -139,10 +139,9 @@ class GoalSpec:
             return []
         # One pass over the items' places (the state's index), not one over all facts per
         # placement: this runs for every plan check and every chunk choice.
-        _, where, relation, _ = state._index
         wanted = {(p.relation, p.target, p.cls): [] for p in self.placements}
-        for item, rel in relation.items():
-            found = wanted.get((rel, where.get(item), classes.get(item)))
+        for item, rel, holder in state.placed():
+            found = wanted.get((rel, holder, classes.get(item)))
             if found is not None:
                 found.append(item)
         return [sorted(wanted[(p.relation, p.target, p.cls)]) for p in self.placements]

@@ -504,9 +504,8 @@ class HouseholdWorld:
             self._goal_keys[goal] = keys
         classes = self.object_types(state)
         placed: dict[tuple[str, str | None, str | None], int] = {}
-        _, where, relation, _ = state._index
-        for item, rel in relation.items():
-            key = (rel, where.get(item), classes.get(item))
+        for item, rel, holder in state.placed():
+            key = (rel, holder, classes.get(item))
             placed[key] = placed.get(key, 0) + 1
         facts = state.facts
         return [int(fact in facts) if fact is not None else min(placed.get(key, 0), pred.count)

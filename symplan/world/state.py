@@ -69,6 +69,11 @@ class WorldState:
         """"on" or "inside" (or None while held)."""
         return self._index[2].get(item)
 
+    def placed(self) -> Iterator[tuple[str, str, str]]:
+        """``(item, "on"/"inside", holder)`` for every item on or in a piece of furniture."""
+        where = self._index[1]
+        return ((item, rel, where[item]) for item, rel in self._index[2].items())
+
     def held(self) -> dict[str, str]:
         """Hand -> item it holds."""
         return dict(self._index[3])
