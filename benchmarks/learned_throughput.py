@@ -15,11 +15,12 @@ process's CPU time instead of wall time: with ``--threads 1`` it is what one ded
 does, a figure that stays meaningful on a machine shared with other jobs.
 
 The GPT-2 2x128 policy appears three ways, side by side: "before" is the per-step forward as it
-was (sliding history, tanh-GELU, no evaluation cache); "per step" is today's per-step path
-(erf-GELU, evaluation prefix cache); "packed" reads block histories and trains on runs of
-consecutive steps of an episode, computing each run's goal and history once
-(``learned/packing.py``). "positions/sample" counts the transformer positions a training step
-computes per sample (real ones, padding excluded).
+first was (the Hugging Face GPT-2 module on padded rows, sliding history, tanh-GELU, no
+evaluation cache); "per step" is today's per-step path (the compact GPT-2 forward of
+``learned/gpt2.py`` on real tokens only, erf-GELU, evaluation prefix cache); "packed" reads block
+histories and trains on runs of consecutive steps of an episode, computing each run's goal and
+history once (``learned/packing.py``). "positions/sample" counts the transformer positions a
+training step computes per sample (real ones: the compact forward computes no others).
 """
 
 from __future__ import annotations
@@ -58,9 +59,11 @@ CASES = [  # (label, variant, backbone, mode)
 
 
 def as_before(policy) -> None:
-    """The GPT-2 activation as it was before the erf-GELU (the tanh form, 3x slower here)."""
+    """The first per-step forward: the Hugging Face GPT-2 module on padded rows (not the compact
+    forward of ``learned/gpt2.py``), with the tanh-GELU (3x slower here than the erf form)."""
     from transformers.activations import ACT2FN
 
+    policy.compact = False
     for block in policy.backbone.h:
         block.mlp.act = ACT2FN["gelu_pytorch_tanh"]
 

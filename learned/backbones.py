@@ -7,8 +7,8 @@ overrides, ``small-gpt2:n_layer=2,n_embd=128``. ``init="scratch"`` keeps the arc
 the tokenizer and draws fresh weights: the LM (scratch) arm of the comparison.
 
 A built-in config has no tokenizer of its own; it gets a word-level tokenizer over every word
-the LID templates can produce for the dataset's classes (a few hundred words, so sequences are
-short and the embedding table small).
+the LID templates can produce for the dataset's classes (under a hundred words, so sequences are
+short and the embedding table small), plurals split into stem and suffix (``word_tokenizer``).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from learned.templates import template_sentences
+from learned.templates import plural, template_sentences
 from symplan.errors import InputError
 
 BUILTIN_GPT2 = {
@@ -106,16 +106,32 @@ def parse_backbone(text: str) -> BackboneSpec:
 
 
 def word_tokenizer(classes: Iterable[str]):
-    """A word-level fast tokenizer over the template vocabulary of ``classes``."""
+    """A fast tokenizer over the template vocabulary of ``classes``: one token per word, except
+    that a class name's plural is the singular's token plus a suffix token (``plates`` ->
+    ``plate ##s``).
+
+    Why the split: goals and histories say "put two plates ...", while the observed node is a
+    ``plate``; with one token per word the two share nothing, and a policy learning from
+    scratch must discover from data alone that each plural means its singular, which it barely
+    does at the training budgets of this machine. A pretrained WordPiece (MiniLM: ``plates`` ->
+    ``plate ##s``) shares the stem the same way.
+    """
     from tokenizers import Tokenizer, models, normalizers, pre_tokenizers
     from transformers import PreTrainedTokenizerFast
 
+    names = {c.lower() for c in classes}
+    plurals = {plural(c): c for c in names if plural(c).startswith(c)}
     words = {PAD: 0, UNK: 1}
     splitter = pre_tokenizers.Whitespace()
     for sentence in [*template_sentences(classes), ", ."]:
         for piece, _ in splitter.pre_tokenize_str(sentence.lower()):
-            words.setdefault(piece, len(words))
-    tok = Tokenizer(models.WordLevel(words, unk_token=UNK))
+            stem = plurals.get(piece)
+            if stem is None:
+                words.setdefault(piece, len(words))
+            else:
+                words.setdefault(stem, len(words))
+                words.setdefault("##" + piece[len(stem):], len(words))
+    tok = Tokenizer(models.WordPiece(words, unk_token=UNK, continuing_subword_prefix="##"))
     tok.normalizer = normalizers.Lowercase()
     tok.pre_tokenizer = splitter
     return PreTrainedTokenizerFast(tokenizer_object=tok, unk_token=UNK, pad_token=PAD)

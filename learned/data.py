@@ -318,7 +318,7 @@ class ParquetSteps(IterableDataset):
         features = self.featurizer.config
         pack = self.episode_chunk > 0
         for rows in self.iter_rows(epoch, start_batch, worker, workers):
-            encoded = [self.featurizer.encode(row_to_step(r, features=features)) for r in rows]
+            encoded = self.featurizer.encode_all([row_to_step(r, features=features) for r in rows])
             yield collate(encoded, len(vocab.states), vocab.max_arity, pack=pack)
 
     def __iter__(self) -> Iterator[Batch]:

@@ -5,9 +5,11 @@ step is one batched forward pass, which is what makes evaluation fast on a CPU. 
 world rejects (``info["action_valid"]`` false) is a failed step: it costs one of the 70 steps,
 changes nothing, and is not added to the history the policy reads (the history says what the
 agent *has done*). Decoding is greedy, except that the decision right after an infeasible step
-is sampled from the policy's distribution: the observation and history are unchanged by the
-failure, so a greedy policy would repeat the rejected action until the step limit. Sampling uses
-one seeded generator per evaluation, so an evaluation is deterministic.
+is sampled from the policy's distribution, redrawn (up to ``REDRAWS`` times) while it is an
+action the world already rejected since the last accepted one: the observation and history are
+unchanged by a failure, so a greedy policy would repeat the rejected action until the step
+limit, and a peaked distribution would mostly draw it again. Sampling uses one seeded generator
+per evaluation, so an evaluation is deterministic.
 
 Tasks: evaluation seed ``s``, episode ``e`` is task ``e`` of the split's stream with seed ``s``
 (``env.sampler.task(split, e, s)``), the very task ``symplan collect-expert household --split
@@ -47,15 +49,29 @@ from symplan.atomic import write_text_atomic
 from symplan.errors import InputError
 
 ACTION_LIMIT = 70
+REDRAWS = 8  # draws per decision that avoid the actions rejected in the same state
 EnvFactory = Callable[[str], object]  # split -> a Gymnasium env
 Progress = Callable[[int, int], None]
 
 
 def household_env_factory(limit: int = ACTION_LIMIT) -> EnvFactory:
-    """The household env from ``symplan.envs`` (imported only when evaluation needs it)."""
-    from symplan.envs import HouseholdEnv
+    """The household env from ``symplan.envs`` (imported only when evaluation needs it).
 
-    return lambda split: HouseholdEnv(split=split, max_steps=limit)
+    The envs one factory makes share one ``TaskSampler``: it holds the catalogue, goal pools
+    and one ``HouseholdWorld`` per layout, all read-only during an episode (states are
+    immutable values), so ``parallel`` envs load the data files once instead of each its own.
+    """
+    from symplan.envs import HouseholdEnv
+    from symplan.world.tasks import TaskSampler
+
+    shared: list[TaskSampler] = []
+
+    def make(split: str):
+        if not shared:
+            shared.append(TaskSampler())
+        return HouseholdEnv(split=split, max_steps=limit, sampler=shared[0])
+
+    return make
 
 
 def household_oracle(env) -> Callable[[], int]:
@@ -119,6 +135,14 @@ class _Live:
     failed: int = 0
     agent_position: Sequence[float] | None = None
     last_failed: bool = False
+    rejected: set[str] = field(default_factory=set)  # rejected since the last accepted action
+
+
+def _chosen(decision, batch, vocab, row: int) -> tuple[int, list[str]]:
+    """Row ``row`` of ``decision``: the verb index and the ids of its objects."""
+    v = int(decision.verb[row])
+    picks = [int(j) for j in decision.objects[row][: vocab.verb_arity[v]] if int(j) != NO_OBJECT]
+    return v, [batch.node_ids[row][j] for j in picks]
 
 
 def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episodes: int,
@@ -165,9 +189,9 @@ def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episode
 
     live = [start(env) for env in envs]
     while live:
-        steps = [featurizer.encode(step_from_view(
-            x.goal, x.view["nodes"], x.view["edges"], x.history, x.agent_position))
-            for x in live]
+        steps = featurizer.encode_all([step_from_view(
+            x.goal, x.view["nodes"], x.view["edges"], x.history, x.agent_position)
+            for x in live])
         batch = collate(steps, len(vocab.states), vocab.max_arity)
         resample = torch.tensor([x.last_failed for x in live])
         with torch.no_grad():
@@ -176,20 +200,31 @@ def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episode
                                       keys=[slot[id(x.env)] for x in live])
             else:
                 decision = policy.act(batch, resample, generator)
+        chosen = [_chosen(decision, batch, vocab, i) for i in range(len(live))]
+        for _ in range(REDRAWS):
+            again = [i for i, x in enumerate(live)
+                     if x.rejected and action_text(vocab.verbs[chosen[i][0]], chosen[i][1])
+                     in x.rejected]
+            if not again:
+                break
+            rows = collate([steps[i] for i in again], len(vocab.states), vocab.max_arity)
+            with torch.no_grad():
+                redrawn = policy.act(rows, torch.ones(len(again), dtype=torch.bool), generator)
+            for r, i in enumerate(again):
+                chosen[i] = _chosen(redrawn, rows, vocab, r)
         still: list[_Live] = []
-        for i, item in enumerate(live):
-            v = int(decision.verb[i])
-            picks = [int(j) for j in decision.objects[i][: vocab.verb_arity[v]]
-                     if int(j) != NO_OBJECT]
-            ids = [batch.node_ids[i][j] for j in picks]
-            obs, _, terminated, truncated, info = item.env.step(action_text(vocab.verbs[v], ids))
+        for item, (v, ids) in zip(live, chosen, strict=True):
+            text = action_text(vocab.verbs[v], ids)
+            obs, _, terminated, truncated, info = item.env.step(text)
             item.steps += 1
             item.view, item.info = info["observation"], info
             item.agent_position = obs.get("agent_position")
             item.last_failed = not info.get("action_valid", True)
             if item.last_failed:
                 item.failed += 1
+                item.rejected.add(text)
             else:
+                item.rejected.clear()
                 item.history.append(PastAction(vocab.verbs[v], tuple(class_of(x) for x in ids)))
             if terminated or truncated or item.steps >= limit:
                 finish(item)

@@ -157,10 +157,29 @@ class TextEncoder:
         ids = self._cache.get(text)
         if ids is None:
             ids = list(self.tokenizer(text, add_special_tokens=False)["input_ids"])
-            if len(self._cache) >= self.cache_size:
-                self._cache.clear()
-            self._cache[text] = ids
+            self._remember(text, ids)
         return ids
+
+    def encode_many(self, texts: Sequence[str]) -> list[list[int]]:
+        """``[encode(t) for t in texts]``, the texts not yet cached tokenised in one call.
+
+        A fast (Rust) tokenizer is called through its backend, which is what ``tokenizer(text)``
+        runs too, minus a millisecond of Python per call: the same ids (tested)."""
+        missing = list(dict.fromkeys(t for t in texts if t not in self._cache))
+        if missing:
+            backend = getattr(self.tokenizer, "_tokenizer", None)
+            if backend is not None and getattr(self.tokenizer, "is_fast", False):
+                found = [e.ids for e in backend.encode_batch(missing, add_special_tokens=False)]
+            else:
+                found = self.tokenizer(missing, add_special_tokens=False)["input_ids"]
+            for text, ids in zip(missing, found, strict=True):
+                self._remember(text, list(ids))
+        return [self._cache[t] if t in self._cache else self.encode(t) for t in texts]
+
+    def _remember(self, text: str, ids: list[int]) -> None:
+        if len(self._cache) >= self.cache_size:
+            self._cache.clear()
+        self._cache[text] = ids
 
 
 @dataclass
@@ -213,13 +232,25 @@ class Featurizer:
         kept = sorted(enumerate(nodes), key=priority)[: self.config.max_nodes]
         return [n for _, n in sorted(kept, key=lambda item: item[0])]
 
-    def encode(self, step: StepInput) -> EncodedStep:
+    def encode_all(self, steps: Sequence[StepInput]) -> list[EncodedStep]:
+        """``[encode(s) for s in steps]``, with the batch's new texts tokenised in one call."""
         cfg = self.config
-        goal_ids = self.text.encode(self._goal(step.goal))[: cfg.max_goal_tokens]
+        goals = [self._goal(s.goal) for s in steps]
+        histories = [cfg.history_text(s.history, s.history_offset)
+                     if cfg.use_history and s.history else None for s in steps]
+        self.text.encode_many(goals + [h for h in histories if h is not None])
+        return [self.encode(s, g, h) for s, g, h in zip(steps, goals, histories, strict=True)]
+
+    def encode(self, step: StepInput, goal: str | None = None,
+               history: str | None = None) -> EncodedStep:
+        """``goal``/``history``: the step's goal sentence and history text, if already made."""
+        cfg = self.config
+        goal_ids = self.text.encode(goal or self._goal(step.goal))[: cfg.max_goal_tokens]
         history_ids: list[int] = []
         if cfg.use_history and step.history:
-            history_ids = self.text.encode(cfg.history_text(step.history, step.history_offset))
-            history_ids = history_ids[-cfg.max_history_tokens:]
+            if history is None:
+                history = cfg.history_text(step.history, step.history_offset)
+            history_ids = self.text.encode(history)[-cfg.max_history_tokens:]
         nodes = self._select_nodes(step)
         states = np.zeros((len(nodes), len(self.vocab.states)), dtype=np.float32)
         positions = np.zeros((len(nodes), POSITION_DIM), dtype=np.float32)

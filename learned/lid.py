@@ -13,10 +13,12 @@ Reading order of ``encode``, one decision step:
    positions, invisible nodes masked out (``learned/heads.py``).
 
 Any Hugging Face model that takes ``inputs_embeds`` and ``attention_mask`` works as the trunk:
-GPT-2 (the paper's), or the BERT-style MiniLM that ships with a PyPI package here. A causal
-GPT-2 also computes the goal and history that steps share only once: for a packed batch
-(``collate(pack=True)``) and, during evaluation, across an episode's steps (``encode_cached``);
-``learned/packing.py`` explains why the numbers are the same.
+GPT-2 (the paper's), or the BERT-style MiniLM that ships with a PyPI package here. A GPT-2 runs
+through the compact forward of ``learned/gpt2.py`` on the HF module's own weights (the same
+numbers, on real tokens only, without padding), and computes the goal and history that steps
+share only once: for a packed batch (``collate(pack=True)``) and, during evaluation, across an
+episode's steps (``encode_cached``); ``learned/packing.py`` explains why the numbers are the
+same. Any other model keeps the Hugging Face forward.
 """
 
 from __future__ import annotations
@@ -75,6 +77,8 @@ class LIDPolicy(Policy):
             learned=config.learned_encodings, random_string_seed=config.random_string_seed,
             state_width=config.state_width, position_width=config.position_width)
         self.heads = self.make_heads(width, width)
+        # The compact GPT-2 forward; False forces the Hugging Face one (the tests compare them).
+        self.compact = is_causal(backbone)
 
     @classmethod
     def create(cls, config: LIDConfig, vocab: Vocab, features: FeatureConfig) -> LIDPolicy:
@@ -96,8 +100,8 @@ class LIDPolicy(Policy):
 
     def encode(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         goal, history, nodes = self.encoder(batch, self.backbone.get_input_embeddings())
-        if batch.layout is not None and is_causal(self.backbone):
-            # Steps sharing goal and history compute that prefix once: the same numbers.
+        if self.compact:
+            # Steps sharing goal and history (a packed batch) compute that prefix once.
             hist = (history, batch.history_mask) if self.features.use_history else (None, None)
             return packed_forward(self.backbone, goal, batch.goal_mask, *hist, nodes,
                                   batch.node_mask, batch.layout)
@@ -112,7 +116,7 @@ class LIDPolicy(Policy):
         return context, gather_positions(hidden, positions[-1])
 
     def new_cache(self) -> PrefixCache | None:
-        return PrefixCache() if is_causal(self.backbone) else None
+        return PrefixCache() if self.compact else None
 
     def encode_cached(self, batch: Batch, cache: PrefixCache, keys: list
                       ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -132,6 +136,5 @@ class LIDPolicy(Policy):
                                                    strict=True)]
         else:
             histories = [[] for _ in goals]
-        entries = cache.prefixes(self.backbone, keys, goals, histories, embed)
         nodes = self.encoder.encode_nodes(batch, table)
-        return cache.step(self.backbone, entries, nodes, batch.node_mask)
+        return cache.step(self.backbone, keys, goals, histories, embed, nodes, batch.node_mask)

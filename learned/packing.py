@@ -3,14 +3,17 @@
 A step's sequence is ``[goal | history | observation nodes]``. In a causal model (GPT-2) a
 token's output depends only on the tokens before it, so steps whose goals are equal and whose
 histories are token prefixes of one another share the outputs *and* the attention keys and
-values of that common prefix. Two forward passes then give every step exactly what its own
-forward pass would have given:
+values of that common prefix. One forward of the compact GPT-2 (``learned/gpt2.py``), whose
+tokens are a flat list and whose attention is given per group of queries, then gives every
+step exactly what its own forward pass would have given. It has two attention blocks:
 
 1. **prefix**: one row per *unit* (steps sharing a goal and a history that extends theirs),
-   ``[goal | the unit's longest history]``, causal as usual; its keys and values are kept;
-2. **suffix**: one row per step, its observation nodes, attending to the prefix keys and
-   values up to the end of *its own* history (a 4D mask) and to its earlier nodes, with position
-   ids continuing where its own history ends.
+   ``[goal | the unit's longest history]``, causal as usual;
+2. **suffix**: one row per step, its observation nodes as queries, seeing the unit's prefix up
+   to the end of *its own* history and its own earlier nodes, with position ids continuing
+   where its own history ends.
+
+Only real tokens go through the linear layers: nothing is padded but the attention rows.
 
 The context vector is then the mean over the prefix outputs the step would see plus its node
 outputs. Within one episode every step shares the goal, and with ``history_mode="blocks"``
@@ -18,24 +21,25 @@ outputs. Within one episode every step shares the goal, and with ``history_mode=
 consecutive steps and evaluating with a per-episode cache of the prefix (``PrefixCache``) compute
 the goal once per episode and each history action about once, instead of once per step.
 
-Only for causal backbones: a bidirectional model (BERT/MiniLM) lets the goal attend to the
-observation, so nothing is shared and ``learned/lid.py`` keeps the per-step forward for it.
+Only for causal backbones the compact forward reproduces (a Hugging Face ``GPT2Model``): a
+bidirectional model (BERT/MiniLM) lets the goal attend to the observation, so nothing is shared
+and ``learned/lid.py`` keeps the Hugging Face per-step forward for it.
 """
 
 from __future__ import annotations
 
-import inspect
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import nn
 
-CAUSAL_MODEL_TYPES = ("gpt2",)  # learned absolute positions, causal attention, nothing else
+from learned.gpt2 import GPT2Shape, Past, TokenGraph, causal_block, forward
 
 
 def is_causal(backbone: nn.Module) -> bool:
-    return getattr(backbone.config, "model_type", None) in CAUSAL_MODEL_TYPES
+    """A backbone whose goal and history can be shared: one the compact GPT-2 reproduces."""
+    return GPT2Shape.of(backbone) is not None
 
 
 @dataclass
@@ -81,130 +85,94 @@ def pack_layout(goal_ids: Sequence[Sequence[int]], history_ids: Sequence[Sequenc
     return layout
 
 
-# -- the two forward passes --------------------------------------------------------------------
-def _cache_keyword(backbone: nn.Module) -> str:
-    """``cache`` in transformers 5, ``past_key_values`` before."""
-    names = inspect.signature(backbone.forward).parameters
-    return "cache" if "cache" in names else "past_key_values"
+# -- flat tokens ------------------------------------------------------------------------------
+def _flat_index(mask: torch.Tensor, offset: int) -> torch.Tensor:
+    """``[R, L]``: each real slot's place in ``x[mask]`` (row-major), plus ``offset``; 0 for
+    padding. Masks here are front-aligned: a row's real slots come first."""
+    index = mask.reshape(-1).cumsum(0).view(mask.shape) - 1 + offset
+    return torch.where(mask, index, torch.zeros_like(index))
 
 
-def run_prefix(backbone: nn.Module, embeds: torch.Tensor, mask: torch.Tensor
-               ) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]:
-    """Causal forward of left-aligned rows ``[R, P, d]`` (``mask`` True on real positions);
-    returns the outputs and each layer's keys and values ``[R, heads, P, head_dim]``."""
-    out = backbone(inputs_embeds=embeds, attention_mask=mask.long(), use_cache=True)
-    cache = getattr(out, "cache", None) or out.past_key_values
-    return out.last_hidden_state, [(layer.keys, layer.values) for layer in cache.layers]
-
-
-def continue_rows(backbone: nn.Module, past: list[tuple[torch.Tensor, torch.Tensor]],
-                  past_visible: torch.Tensor, embeds: torch.Tensor, start: torch.Tensor
-                  ) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]:
-    """One sequence per row: row ``r``'s tokens see the past where ``past_visible[r]`` and
-    their own row causally, with position ids from ``start[r]``."""
-    rows, q = embeds.shape[:2]
-    p = past_visible.shape[1]
-    causal = torch.ones(q, q, dtype=torch.bool, device=embeds.device).tril()
-    mask = torch.cat([past_visible[:, None, :].expand(rows, q, p),
-                      causal.expand(rows, q, q)], dim=2)
-    positions = start[:, None] + torch.arange(q, device=embeds.device)[None, :]
-    return run_suffix(backbone, past, mask, positions, embeds)
-
-
-def run_suffix(backbone: nn.Module, past: list[tuple[torch.Tensor, torch.Tensor]],
-               mask: torch.Tensor, positions: torch.Tensor, embeds: torch.Tensor
-               ) -> tuple[torch.Tensor, list[tuple[torch.Tensor, torch.Tensor]]]:
-    """Rows ``embeds [R, Q, d]`` continuing a prefix whose keys and values are ``past`` (``P``
-    positions): ``mask [R, Q, P + Q]`` says which past and own positions each query attends
-    to, ``positions [R, Q]`` are the position ids. Returns the outputs and the new tokens'
-    keys and values."""
-    from transformers import DynamicCache
-
-    p = past[0][0].shape[2]
-    cache = DynamicCache(config=backbone.config)
-    for layer, (k, v) in enumerate(past):
-        cache.update(k, v, layer)
-    out = backbone(inputs_embeds=embeds, attention_mask=mask[:, None], position_ids=positions,
-                   use_cache=True, **{_cache_keyword(backbone): cache})
-    return out.last_hidden_state, [(layer.keys[:, :, p:], layer.values[:, :, p:])
-                                   for layer in cache.layers]
+def _concat(parts: Sequence[tuple[torch.Tensor, torch.Tensor]]
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Row-wise concatenation of front-aligned index lists ``(index [R, L_i], length [R])``:
+    ``(index [R, L], length [R])``, each row's parts one after another without gaps."""
+    lengths = torch.stack([n for _, n in parts]).sum(0)
+    rows = lengths.shape[0]
+    width = int(lengths.max()) if rows else 0
+    out = torch.zeros(rows, width + 1, dtype=torch.long, device=lengths.device)
+    offset = torch.zeros_like(lengths)
+    for index, n in parts:
+        slot = torch.arange(index.shape[1], device=index.device).expand(rows, -1)
+        place = torch.where(slot < n[:, None], offset[:, None] + slot, torch.full_like(slot, width))
+        out.scatter_(1, place, index)
+        offset = offset + n
+    return out[:, :width], lengths
 
 
 def packed_forward(backbone: nn.Module, goal: torch.Tensor, goal_mask: torch.Tensor,
                    history: torch.Tensor | None, history_mask: torch.Tensor | None,
-                   nodes: torch.Tensor, node_mask: torch.Tensor, layout: PackedLayout
+                   nodes: torch.Tensor, node_mask: torch.Tensor, layout: PackedLayout | None
                    ) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(context [S, d], node outputs [S, N, d])`` for the steps of ``layout``, equal to the
-    per-step forward of ``[goal | history | nodes]`` with masked mean pooling.
+    """``(context [S, d], node outputs [S, N, d])`` for the steps of ``layout`` (None: every step
+    its own unit), equal to the per-step forward of ``[goal | history | nodes]`` with masked
+    mean pooling.
 
     ``goal``/``history`` are per-step embeddings ``[S, G|H, d]`` (a unit's rows are taken from
     its step with the longest history); ``nodes`` ``[S, N, d]`` with ``node_mask`` (each step's
-    real nodes first). The suffix pass puts all nodes of a unit's steps in one row, so a batch
-    pads per unit rather than to its largest observation.
+    real nodes first).
     """
-    from learned.encoders import pack_segments
-
+    shape = GPT2Shape.of(backbone)
     device = nodes.device
-    unit = torch.tensor(layout.unit, device=device)
-    reads = torch.tensor(layout.history, device=device)
-    # Each unit's representative step: the one reading the most history.
-    first: dict[int, int] = {}
-    for i, u in enumerate(layout.unit):
-        if u not in first or layout.history[i] > layout.history[first[u]]:
-            first[u] = i
-    rep = torch.tensor([first[u] for u in range(layout.units)], device=device)
-    segments, masks = [goal[rep]], [goal_mask[rep]]
+    steps = nodes.shape[0]
+    if layout is None:
+        unit = torch.arange(steps, device=device)
+        rep = unit
+        reads = history_mask.sum(1) if history is not None else torch.zeros_like(unit)
+    else:
+        unit = torch.tensor(layout.unit, device=device)
+        reads = torch.tensor(layout.history, device=device)
+        # Each unit's representative step: the one reading the most history.
+        first: dict[int, int] = {}
+        for i, u in enumerate(layout.unit):
+            if u not in first or layout.history[i] > layout.history[first[u]]:
+                first[u] = i
+        rep = torch.tensor([first[u] for u in range(layout.units)], device=device)
+        if history is None:
+            reads = torch.zeros_like(reads)
+    # The flat tokens: the units' goal tokens, their history tokens, every step's nodes.
+    goal_mask = goal_mask[rep]
+    chunks = [goal[rep][goal_mask]]
+    goal_len = goal_mask.sum(1)
+    parts = [(_flat_index(goal_mask, 0), goal_len)]
     if history is not None:
-        segments.append(history[rep])
-        masks.append(history_mask[rep])
-    prefix, prefix_mask, _ = pack_segments(segments, masks)
-    goal_len = masks[0].sum(1)
-    hidden, past = run_prefix(backbone, prefix, prefix_mask)
-    p = prefix.shape[1]
+        history_mask = history_mask[rep]
+        parts.append((_flat_index(history_mask, chunks[0].shape[0]), history_mask.sum(1)))
+        chunks.append(history[rep][history_mask])
+    n_prefix = sum(c.shape[0] for c in chunks)
+    chunks.append(nodes[node_mask])
+    embeds = torch.cat(chunks)
+    prefix, prefix_len = _concat(parts)  # [U, P] token indices of each unit's prefix
+    count = node_mask.sum(1)
+    node_index = _flat_index(node_mask, n_prefix)
     ends = goal_len[unit] + reads  # the prefix length each step reads
-    visible = torch.arange(p, device=device)[None, :] < ends[:, None]  # [S, P]
+    sequence, length = _concat([(prefix[unit], ends), (node_index, count)])
 
-    # Suffix rows: the nodes of one unit's steps one after another, as many steps per row as
-    # fit in the batch's largest observation: small observations share a row instead of each
-    # being padded to the largest, and a query's attention spans few positions it may not see.
-    count = node_mask.sum(1)  # [S]
-    capacity = max(1, int(count.max()) if len(count) else 1)
-    row_of, offset_of, row_unit, fill = [], [], [], []
-    current: dict[int, int] = {}  # unit -> its row being filled
-    for u, k in zip(layout.unit, count.tolist(), strict=True):
-        row_id = current.get(u)
-        if row_id is None or fill[row_id] + k > capacity:
-            row_id = len(fill)
-            current[u] = row_id
-            fill.append(0)
-            row_unit.append(u)
-        row_of.append(row_id)
-        offset_of.append(fill[row_id])
-        fill[row_id] += k
-    q = max(1, max(fill))
-    r = len(fill)
-    row_of_t = torch.tensor(row_of, device=device)
-    offset = torch.tensor(offset_of, device=device)
-    step_of = torch.repeat_interleave(torch.arange(len(count), device=device), count)
-    node_of = torch.arange(int(count.sum()), device=device) - torch.repeat_interleave(
-        torch.cumsum(count, 0) - count, count)
-    row, col = row_of_t[step_of], offset[step_of] + node_of
-    embeds = nodes.new_zeros(r, q, nodes.shape[-1])
-    embeds = embeds.index_put((row, col), nodes[step_of, node_of])
-    sid = torch.full((r, q), -1, device=device).index_put((row, col), step_of)
-    nid = torch.zeros((r, q), dtype=torch.long, device=device).index_put((row, col), node_of)
-    same = (sid[:, :, None] == sid[:, None, :]) & (nid[:, None, :] <= nid[:, :, None])
-    same = same | torch.eye(q, dtype=torch.bool, device=device)  # padding sees itself
-    real = sid >= 0
-    past_vis = visible[sid.clamp(min=0)] & real[:, :, None]  # [R, Q, P]
-    positions = torch.where(real, ends[sid.clamp(min=0)] + nid, torch.zeros_like(nid))
-    units_of_rows = torch.tensor(row_unit, device=device)
-    row_past = [(k[units_of_rows], v[units_of_rows]) for k, v in past]
-    out, _ = run_suffix(backbone, row_past, torch.cat([past_vis, same], 2), positions, embeds)
-    node_hidden = nodes.new_zeros(nodes.shape[:2] + (out.shape[-1],))
-    node_hidden = node_hidden.index_put((step_of, node_of), out[row, col])
-    m = visible.unsqueeze(-1).to(hidden.dtype)
-    total = (hidden[unit] * m).sum(1) + node_hidden.sum(1)
+    positions = torch.empty(embeds.shape[0], dtype=torch.long, device=device)
+    slot = torch.arange(prefix.shape[1], device=device).expand_as(prefix)
+    in_prefix = slot < prefix_len[:, None]
+    positions[prefix[in_prefix]] = slot[in_prefix]
+    node_slot = torch.arange(node_mask.shape[1], device=device)[None, :]
+    positions[node_index[node_mask]] = (ends[:, None] + node_slot).expand_as(node_mask)[node_mask]
+    blocks = [causal_block(prefix, prefix_len, torch.zeros_like(prefix_len), dtype=embeds.dtype),
+              causal_block(sequence, length, ends, dtype=embeds.dtype)]
+    hidden, _ = forward(backbone, shape, embeds, positions, TokenGraph.of(blocks, len(embeds)))
+
+    visible = (slot[:1] < ends[:, None]).unsqueeze(-1).to(hidden.dtype)  # [S, P, 1]
+    prefix_sum = (hidden[prefix][unit] * visible).sum(1)
+    node_hidden = hidden.new_zeros(nodes.shape[:2] + (hidden.shape[-1],))
+    node_hidden[node_mask] = hidden[n_prefix:]
+    total = prefix_sum + node_hidden.sum(1)
     context = total / (ends + count).clamp(min=1).unsqueeze(-1).to(hidden.dtype)
     return context, node_hidden
 
@@ -214,17 +182,21 @@ def packed_forward(backbone: nn.Module, goal: torch.Tensor, goal_mask: torch.Ten
 class _Entry:
     goal_ids: tuple[int, ...]
     history_ids: tuple[int, ...]
-    past: list[tuple[torch.Tensor, torch.Tensor]]  # per layer [heads, P, head_dim]
+    past: Past  # per layer, keys and values [P, 2 * width] of the prefix
     hidden: torch.Tensor  # [P, d] outputs of the prefix
+
+
+Embed = Callable[[str, list[int]], torch.Tensor]  # (segment, token ids) -> [n, d]
 
 
 class PrefixCache:
     """Per-episode keys, values and outputs of ``[goal | history]`` for a causal backbone.
 
     ``rollout`` keys each live episode by a slot; a step whose goal and history extend what the
-    slot holds computes only the new history tokens, one that does not (a sliding window moved,
-    a block ended) recomputes its history on top of the cached goal, and a new goal starts the
-    slot afresh. The results are those of the uncached forward (tested).
+    slot holds computes only the new history tokens (in the same forward as its nodes), one
+    that does not (a block ended, a sliding window moved) recomputes its history on top of the
+    cached goal, and a new goal starts the slot afresh. The results are those of the uncached
+    forward (tested).
     """
 
     def __init__(self) -> None:
@@ -233,97 +205,76 @@ class PrefixCache:
     def clear(self, key: object) -> None:
         self.entries.pop(key, None)
 
-    def prefixes(self, backbone: nn.Module, keys: Sequence[object],
-                 goal_ids: Sequence[Sequence[int]], history_ids: Sequence[Sequence[int]],
-                 embed: callable) -> list[_Entry]:
-        """Bring each slot's entry up to (goal, history) with one batched forward for all
-        slots that need new tokens; ``embed(segment, ids) -> [n, d]``."""
-        work = []  # (key, base entry or None, goal, history, kept prefix length, new ids)
+    def step(self, backbone: nn.Module, keys: Sequence[object],
+             goal_ids: Sequence[Sequence[int]], history_ids: Sequence[Sequence[int]],
+             embed: Embed, nodes: torch.Tensor, node_mask: torch.Tensor
+             ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(context, node outputs)`` of each row's ``[goal | history | nodes]``, one forward
+        for all rows; each slot's entry is then brought up to its (goal, history)."""
+        shape = GPT2Shape.of(backbone)
+        device = nodes.device
+        count = node_mask.sum(1).tolist()
+        new_parts, kept, bases = [], [], []
         for key, goal, history in zip(keys, goal_ids, history_ids, strict=True):
             goal, history = tuple(goal), tuple(history)
             entry = self.entries.get(key)
             if entry is not None and entry.goal_ids == goal:
                 h = entry.history_ids
                 if history[:len(h)] == h:
-                    if len(history) > len(h):
-                        work.append((key, entry, goal, history, len(goal) + len(h),
-                                     ("history", history[len(h):])))
-                    continue
-                work.append((key, entry, goal, history, len(goal), ("history", history)))
+                    kept.append(len(goal) + len(h))
+                    ids = [("history", history[len(h):])]
+                else:
+                    kept.append(len(goal))
+                    ids = [("history", history)]
             else:
-                work.append((key, None, goal, history, 0, ("goal", goal), ("history", history)))
-        if work:
-            self._extend(backbone, work, embed)
-        return [self.entries[k] for k in keys]
-
-    def _extend(self, backbone: nn.Module, work: list, embed: callable) -> None:
-        rows = []
-        for item in work:
-            parts = [embed(seg, list(ids)) for seg, ids in item[5:] if ids]
-            rows.append(torch.cat(parts) if parts else None)
-        weight = next(backbone.parameters())
-        q = max(1, max(r.shape[0] if r is not None else 0 for r in rows))
-        p = max(item[4] for item in work)
-        n_rows = len(work)
-        embeds = weight.new_zeros(n_rows, q, int(backbone.config.hidden_size))
-        new_len = []
-        for i, r in enumerate(rows):
-            n = 0 if r is None else r.shape[0]
-            if n:
-                embeds[i, :n] = r
-            new_len.append(n)
-        template = self._layer_shapes(backbone)
-        past = []
-        for layer, (heads, head_dim) in enumerate(template):
-            k = embeds.new_zeros(n_rows, heads, p, head_dim)
-            v = embeds.new_zeros(n_rows, heads, p, head_dim)
-            for i, item in enumerate(work):
-                kept = item[4]
-                if kept:
-                    k[i, :, :kept] = item[1].past[layer][0][:, :kept]
-                    v[i, :, :kept] = item[1].past[layer][1][:, :kept]
-            past.append((k, v))
-        kept = torch.tensor([item[4] for item in work], device=embeds.device)
-        visible = torch.arange(p, device=embeds.device)[None, :] < kept[:, None]
-        hidden, new = continue_rows(backbone, past, visible, embeds, kept)
-        for i, (key, base, goal, history, keep, *_) in enumerate(work):
-            n = new_len[i]
-            layers = []
-            for layer in range(len(template)):
-                old_k = base.past[layer][0][:, :keep] if keep else new[layer][0][i, :, :0]
-                old_v = base.past[layer][1][:, :keep] if keep else new[layer][1][i, :, :0]
-                layers.append((torch.cat([old_k, new[layer][0][i, :, :n]], 1),
-                               torch.cat([old_v, new[layer][1][i, :, :n]], 1)))
-            old_h = base.hidden[:keep] if keep else hidden[i, :0]
-            self.entries[key] = _Entry(goal, history, layers,
-                                       torch.cat([old_h, hidden[i, :n]], 0))
-
-    @staticmethod
-    def _layer_shapes(backbone: nn.Module) -> list[tuple[int, int]]:
-        config = backbone.config
-        heads = int(config.num_attention_heads)
-        return [(heads, int(config.hidden_size) // heads)] * int(config.num_hidden_layers)
-
-    def step(self, backbone: nn.Module, entries: Sequence[_Entry], nodes: torch.Tensor,
-             node_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(context, node outputs)`` of each entry's prefix followed by its nodes."""
-        device = nodes.device
-        rows = len(entries)
-        lengths = torch.tensor([e.hidden.shape[0] for e in entries], device=device)
-        p = int(lengths.max()) if rows else 0
-        past = []
-        for layer in range(len(entries[0].past)):
-            k0 = entries[0].past[layer][0]
-            k = k0.new_zeros(rows, k0.shape[0], p, k0.shape[2])
-            v = k0.new_zeros(rows, k0.shape[0], p, k0.shape[2])
-            for i, e in enumerate(entries):
-                n = e.hidden.shape[0]
-                k[i, :, :n] = e.past[layer][0]
-                v[i, :, :n] = e.past[layer][1]
-            past.append((k, v))
-        visible = torch.arange(p, device=device)[None, :] < lengths[:, None]
-        node_hidden, _ = continue_rows(backbone, past, visible, nodes, lengths)
-        prefix_sum = torch.stack([e.hidden.sum(0) for e in entries])
-        total = prefix_sum + (node_hidden * node_mask.unsqueeze(-1)).sum(1)
-        count = lengths + node_mask.sum(1)
-        return total / count.clamp(min=1).unsqueeze(-1).to(total.dtype), node_hidden
+                entry = None
+                kept.append(0)
+                ids = [("goal", goal), ("history", history)]
+            bases.append(entry)
+            new_parts.append([embed(seg, list(x)) for seg, x in ids if x])
+        fresh = [sum(p.shape[0] for p in parts) for parts in new_parts]
+        n_new = sum(fresh)
+        prefix_new = [p for parts in new_parts for p in parts]
+        embeds = torch.cat([*prefix_new, nodes[node_mask]])
+        past_rows = [i for i, k in enumerate(kept) if k]
+        past = None
+        if past_rows:
+            past = [torch.cat([bases[i].past[layer][:kept[i]] for i in past_rows])
+                    for layer in range(shape.n_layer)]
+        n_past = sum(kept)
+        # Each row's sequence in the key pool: its kept past, its new prefix tokens, its nodes.
+        sequences, positions = [], []
+        p_at, a_at, n_at = 0, n_past, n_past + n_new
+        for k, a, c in zip(kept, fresh, count, strict=True):
+            sequences.append([*range(p_at, p_at + k), *range(a_at, a_at + a),
+                              *range(n_at, n_at + c)])
+            positions.extend(range(k, k + a + c)[:a])
+            p_at, a_at, n_at = p_at + k, a_at + a, n_at + c
+        for k, a, c in zip(kept, fresh, count, strict=True):
+            positions.extend(range(k + a, k + a + c))
+        width = max(1, max(len(s) for s in sequences))
+        table = torch.tensor([s + [0] * (width - len(s)) for s in sequences], device=device)
+        lengths = torch.tensor([len(s) for s in sequences], device=device)
+        block = causal_block(table, lengths, torch.tensor(kept, device=device), n_past,
+                             embeds.dtype)
+        hidden, kv = forward(backbone, shape, embeds,
+                             torch.tensor(positions, device=device),
+                             TokenGraph.of([block], embeds.shape[0]), past, keep_kv=True)
+        prefix_sums, a_at = [], 0
+        for i, (key, goal, history) in enumerate(zip(keys, goal_ids, history_ids, strict=True)):
+            k, a, base = kept[i], fresh[i], bases[i]
+            if a or base is None or k < base.hidden.shape[0] or \
+                    base.history_ids != tuple(history):
+                layers = [torch.cat([base.past[j][:k], new[a_at:a_at + a]]) if k
+                          else new[a_at:a_at + a].contiguous() for j, new in enumerate(kv)]
+                out = hidden[a_at:a_at + a]
+                entry_hidden = torch.cat([base.hidden[:k], out]) if k else out
+                self.entries[key] = _Entry(tuple(goal), tuple(history), layers, entry_hidden)
+            prefix_sums.append(self.entries[key].hidden.sum(0))
+            a_at += a
+        node_hidden = hidden.new_zeros(nodes.shape[:2] + (hidden.shape[-1],))
+        node_hidden[node_mask] = hidden[n_new:]
+        total = torch.stack(prefix_sums) + node_hidden.sum(1)
+        lengths = torch.tensor([k + a + c for k, a, c in zip(kept, fresh, count, strict=True)],
+                               device=device)
+        return total / lengths.clamp(min=1).unsqueeze(-1).to(total.dtype), node_hidden

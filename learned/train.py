@@ -41,7 +41,9 @@ from symplan.errors import InputError
 LOG_FIELDS = ("step", "epoch", "split", "loss", "verb_loss", "object1_loss", "object2_loss",
               "verb_acc", "object_acc", "lr", "samples_per_s", "elapsed_s")
 # Settings a resume may change without changing the result.
-RESUME_MAY_CHANGE = {"max_steps", "workers", "log_every", "checkpoint_every", "tensorboard"}
+# "out": a run directory may be moved or copied and resumed where it now is.
+RESUME_MAY_CHANGE = {"out", "max_steps", "workers", "log_every", "checkpoint_every",
+                     "tensorboard"}
 
 
 @dataclass

@@ -15,7 +15,6 @@ its own replanning: ``executor.step(state, action) -> (GroundedStep, next_state)
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -33,6 +32,7 @@ from symplan.geometry.primitives import (
     approach_poses,
     carry_config,
     room_pose,
+    stands_at,
 )
 from symplan.geometry.robot import TUCK, MobileManipulator
 from symplan.geometry.scene import GeometricScene, GeometryError, build_scene
@@ -41,7 +41,6 @@ from symplan.world.state import WorldState
 
 CAMERA_FOV = 70.0
 CAMERA_RANGE = (0.05, 8.0)
-AT_FURNITURE = 1.6  # metres from a piece's front face that still count as "at" it
 
 
 @dataclass
@@ -155,9 +154,12 @@ class GroundedExecutor:
         raise GeometryError(f"the robot cannot hold {item} in its {hand} hand")
 
     # ------------------------------------------------------------------- step
-    def step(self, state: WorldState, action: str | Sequence[str]
-             ) -> tuple[GroundedStep, WorldState]:
-        """Ground one action. On failure the returned state is ``state`` and nothing moved."""
+    def step(self, state: WorldState, action: str | Sequence[str],
+             upcoming: Sequence[str] = ()) -> tuple[GroundedStep, WorldState]:
+        """Ground one action. On failure the returned state is ``state`` and nothing moved.
+
+        ``upcoming``: the rest of the plan (PDDL texts), if known: a grab then takes the item
+        with a grasp that suits where the plan puts it next."""
         try:
             act = self.world.complete(state, action)
         except InfeasibleAction as err:
@@ -170,7 +172,7 @@ class GroundedExecutor:
         saved = Pose.of(self.robot)
         t0 = time.perf_counter()
         try:
-            motion = self._plan(act)
+            motion = self._plan(act, upcoming)
         except PrimitiveFailure as err:
             saved.restore(self.robot)
             step = self._failed(text, err.kind, err.reason)
@@ -197,7 +199,7 @@ class GroundedExecutor:
         step.disagreements = check_agreement(self.geo, self.robot, self.world, next_state)
         return step, next_state
 
-    def _plan(self, act: tuple[str, ...]) -> Motion:
+    def _plan(self, act: tuple[str, ...], upcoming: Sequence[str] = ()) -> Motion:
         verb, args = act[0], act[1:]
         m = self.manipulator
         if verb == "walk":
@@ -206,7 +208,7 @@ class GroundedExecutor:
                 return m.walk_to_room(target)
             return m.walk_to_furniture(target)
         if verb == "grab":
-            return m.grab(args[0], args[1], args[2])
+            return m.grab(args[0], args[1], args[2], then=next_put(args[0], upcoming))
         if verb == "putin":
             return m.place(args[0], args[1], "inside", args[2])
         if verb == "putback":
@@ -241,6 +243,15 @@ class GroundedExecutor:
         w, h = self.render_size
         eye, target, up = head_camera(self.robot)
         return render_view(self.geo.client, eye, target, up, w, h)
+
+
+def next_put(item: str, upcoming: Sequence[str]) -> tuple[str, str] | None:
+    """(holder, relation) of the first ``putin``/``putback`` of ``item`` in ``upcoming``."""
+    for text in upcoming:
+        words = text.strip().strip("()").split()
+        if len(words) >= 3 and words[0] in ("putin", "putback") and words[1] == item:
+            return words[2], "inside" if words[0] == "putin" else "on"
+    return None
 
 
 def head_camera(robot: MobileManipulator) -> tuple[list, list, list]:
@@ -311,18 +322,13 @@ def check_agreement(geo: GeometricScene, robot: MobileManipulator, world: Househ
         if (("switched-on", fid) in state.facts) != on:
             problems.append(f"{fid} should be {'on' if not on else 'off'}")
     place = state.agent_place()
-    x, y, yaw = robot.base
+    x, y, _yaw = robot.base
     if world.scene.is_room(place):
         r = world.scene.room(place)
         if not (r.min[0] <= x <= r.max[0] and r.min[1] <= y <= r.max[1]):
             problems.append(f"the robot should be in {place}")
-    else:
-        frame = geo.frame(place)
-        piece = geo.piece(place)
-        local = tf.invert(frame) @ np.array([x, y, 0.0, 1.0])
-        facing = math.cos(yaw - (tf.yaw_of(frame) + math.pi))
-        if not (0 < local[0] - piece.size[0] / 2 < AT_FURNITURE and facing > 0.7):
-            problems.append(f"the robot should stand at {place}")
+    elif not stands_at(geo, robot, place):
+        problems.append(f"the robot should stand at {place}")
     return problems
 
 
@@ -346,7 +352,7 @@ def execute_grounded(world: HouseholdWorld, state: WorldState, plan: Sequence[st
     try:
         steps: list[GroundedStep] = []
         for k, action in enumerate(plan):
-            step, state = executor.step(state, action)
+            step, state = executor.step(state, action, upcoming=plan[k + 1:])
             steps.append(step)
             if progress is not None:
                 progress(k + 1, len(plan))

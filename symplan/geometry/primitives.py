@@ -20,13 +20,14 @@ import numpy as np
 
 from symplan.geometry import collision as col
 from symplan.geometry import transforms as tf
-from symplan.geometry.furniture import DOOR
+from symplan.geometry.furniture import DOOR, INSET, Region
 from symplan.geometry.motion import (
     ArmChecker,
     BaseChecker,
     MotionFailure,
     MotionPath,
     MotionPlanner,
+    room_at,
 )
 from symplan.geometry.robot import (
     CHASSIS,
@@ -215,7 +216,9 @@ def approach_poses(geo: GeometricScene, robot: MobileManipulator, furniture: str
         local = np.array([piece.size[0] / 2 + gap + forward, lateral, 0.0, 1.0])
         x, y = (frame @ local)[:2]
         yaw = facing if lateral == 0.0 else facing + float(rng.uniform(-0.2, 0.2))
-        if checker.valid(float(x), float(y), yaw):
+        # (beyond an exterior wall is free space too, but no drive gets there)
+        if room_at(geo, float(x), float(y)) is not None and checker.valid(float(x), float(y),
+                                                                          yaw):
             out.append((float(x), float(y), float(yaw)))
             if len(out) >= count:
                 break
@@ -244,6 +247,94 @@ def room_pose(geo: GeometricScene, robot: MobileManipulator, room: str,
     return None
 
 
+DOOR_REACH = 0.55  # metres from a shoulder to a handle's pre-grasp point a stance aims at
+
+
+def leaf_sweep(geo: GeometricScene, furniture: str, margin: float = 0.03) -> np.ndarray:
+    """Points (n, 2, furniture frame) covering the area the leaves (handles included) pass
+    through between closed and open, ``margin`` outward."""
+    pts = []
+    for leaf in geo.models[furniture].leaves:
+        far = max(float(np.hypot(abs(p.matrix[0, 3]) + p.dims[0] / 2,
+                                 abs(p.matrix[1, 3]) + p.dims[1] / 2)) for p in leaf.parts)
+        sign = 1.0 if leaf.hinge[1] < 0 else -1.0  # the free edge's side of the hinge
+        for angle in np.linspace(0.0, leaf.open_angle, 19):
+            for r in np.linspace(0.0, far + margin, 9):
+                for off in (-DOOR - margin, margin + HANDLE_OUT):
+                    local = leaf.hinge_pose(angle) @ np.array([off, sign * r, 0.0, 1.0])
+                    pts.append(local[:2])
+    return np.array(pts).reshape(-1, 2)
+
+
+HANDLE_OUT = 0.05  # metres a handle stands off a leaf's face
+
+
+def door_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
+                 checker: BaseChecker | None = None, count: int = 4
+                 ) -> list[tuple[float, float, float]]:
+    """Collision-free base poses facing ``furniture`` (turned toward it up to 0.6 rad) whose
+    travel box stays out of the leaves' sweep, so the doors swing past the robot where it
+    stands, from which a free arm's shoulder is nearest ``DOOR_REACH`` from every handle:
+    the stance beside a double door when a table behind the robot leaves no room to back
+    out of the leaves' way."""
+    model = geo.models[furniture]
+    if not model.leaves:
+        return []
+    checker = checker or BaseChecker(geo, robot)
+    frame = geo.frame(furniture)
+    piece = geo.piece(furniture)
+    ext, center = robot.travel_box()
+    forward = float(center[0] + ext[0] / 2)
+    sweep = leaf_sweep(geo, furniture)
+    handles = []
+    for k in range(len(model.leaves)):  # where the hand goes: the handles as they are now
+        h = tf.invert(frame) @ geo.handle_pose(furniture, k)[:, 3]
+        handles.append(np.array([h[0] + PRE_GRASP, h[1]]))
+    free = [s for s, arm in robot.arms.items() if arm.held is None] or list(robot.arms)
+    width = piece.size[1]
+    here = (tf.invert(frame) @ np.array([robot.base[0], robot.base[1], 0.0, 1.0]))[:2]
+    scored = []
+    for gap in (0.05, 0.15, 0.3, 0.45):
+        bx = piece.size[0] / 2 + gap + forward
+        for lateral in np.arange(-(width / 2 + 0.8), width / 2 + 0.8 + 1e-9, 0.08):
+            for dyaw in (0.0, 0.3, -0.3, 0.6, -0.6):
+                psi = math.pi + dyaw
+                c, s_ = math.cos(psi), math.sin(psi)
+                rel = sweep - np.array([bx, lateral])
+                bxy = np.stack([c * rel[:, 0] + s_ * rel[:, 1],
+                                -s_ * rel[:, 0] + c * rel[:, 1]], axis=1)
+                if np.any((np.abs(bxy[:, 0] - center[0]) < ext[0] / 2)
+                          & (np.abs(bxy[:, 1] - center[1]) < ext[1] / 2)):
+                    continue  # a leaf would sweep through the robot
+                cost = 0.1 * abs(dyaw) + 0.05 * float(np.hypot(bx - here[0], lateral - here[1]))
+                for h in handles:
+                    best = float("inf")
+                    for side in free:
+                        my = -MOUNT_Y if side == "right" else MOUNT_Y
+                        sh = np.array([bx + c * MOUNT_X - s_ * my, lateral + s_ * MOUNT_X + c * my])
+                        best = min(best, abs(float(np.linalg.norm(h - sh)) - DOOR_REACH))
+                    cost += best
+                scored.append((cost, bx, float(lateral), psi))
+    scored.sort()
+    out: list[tuple[float, float, float]] = []
+    for _cost, bx, lateral, psi in scored:
+        x, y = (frame @ np.array([bx, lateral, 0.0, 1.0]))[:2]
+        yaw = (tf.yaw_of(frame) + psi + math.pi) % (2 * math.pi) - math.pi
+        pose = (float(x), float(y), float(yaw))
+        if any(abs(pose[0] - o[0]) + abs(pose[1] - o[1]) < 0.1 for o in out):
+            continue
+        if room_at(geo, pose[0], pose[1]) is not None and checker.valid(*pose):
+            out.append(pose)
+            if len(out) >= count:
+                break
+    return out
+
+
+# Radians a stance turns from facing the piece at most: still "at" it (``stands_at`` wants
+# the robot within acos(0.7) = 0.795 rad of facing it).
+MAX_TURN = 0.75
+
+
 def reach_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
                   point: np.ndarray, side: str, reaches: tuple[float, ...],
                   checker: BaseChecker | None = None, count: int = 4,
@@ -263,7 +354,7 @@ def reach_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
     nearest = piece.size[0] / 2 + min_gap + forward  # base x (furniture frame) at the gap
     steps = [(lateral, dyaw) for lateral in (0.0, 0.08, -0.08, 0.16, -0.16, 0.25, -0.25,
                                              0.34, -0.34)
-             for dyaw in (0.0, 0.2, -0.2, 0.4, -0.4, 0.6, -0.6, 0.8, -0.8)]
+             for dyaw in (0.0, 0.2, -0.2, 0.4, -0.4, 0.6, -0.6, MAX_TURN, -MAX_TURN)]
     steps.sort(key=lambda c: abs(c[0]) + 0.5 * abs(c[1]))
     out: list[tuple[float, float, float]] = []
     for reach in reaches:  # one stance per reach: the cheapest free one
@@ -278,7 +369,7 @@ def reach_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
             pose = (float(x), float(y), float(yaw))
             if any(abs(pose[0] - o[0]) + abs(pose[1] - o[1]) < 0.04 for o in out):
                 break  # the nearest-stance clamp made this reach the same as one before
-            if checker.valid(*pose):
+            if room_at(geo, pose[0], pose[1]) is not None and checker.valid(*pose):
                 out.append(pose)
                 break
         if len(out) >= count:
@@ -503,6 +594,14 @@ def carry_config(geo: GeometricScene, robot: MobileManipulator, side: str, grasp
                  item: str, rng: np.random.Generator) -> np.ndarray:
     """Joint values that hold ``item`` upright above the shoulder plate, inside the robot's
     footprint, free of the scene and the other arm (checked with the item attached)."""
+    for q in carry_configs(geo, robot, side, grasp, item, rng):
+        return q
+    raise PrimitiveFailure("carry", f"no way to carry {item} upright in the {side} hand")
+
+
+def carry_configs(geo: GeometricScene, robot: MobileManipulator, side: str, grasp: Grasp,
+                  item: str, rng: np.random.Generator):
+    """The free carry configurations of ``carry_config``, best first (a generator)."""
     arm = robot.arms[side]
     a_item = grasp.item_T_grasp[:3, 2]
     y = -0.21 if side == "right" else 0.21
@@ -513,22 +612,18 @@ def carry_config(geo: GeometricScene, robot: MobileManipulator, side: str, grasp
         headings.append(-math.atan2(a_item[1], a_item[0]))
     headings += [0.0, math.pi / 2, -math.pi / 2, math.pi]
     shape = geo.shapes[item]
-    tried = 0
     for heading in headings:
         for dz in (0.42, 0.5, 0.35, 0.6):
             for dx in (0.02, 0.1, -0.06):
                 z = plate + dz + shape.half_height
                 item_pose = base @ tf.make(tf.rot_z(heading), (dx, y, z))
                 target = item_pose @ grasp.item_T_grasp
-                tried += 1
                 q = arm.ik(target, rng, restarts=3, seed_q=np.array(TUCK))
                 if q is None:
                     continue
                 checker = ArmChecker(geo, robot, side)
                 if checker.valid(q) and _free_at_travel_lift(geo, robot, side, q):
-                    return q
-    raise PrimitiveFailure("carry", f"no way to carry {item} upright in the {side} hand "
-                                    f"(tried {tried} holds)")
+                    yield q
 
 
 def _free_at_travel_lift(geo: GeometricScene, robot: MobileManipulator, side: str,
@@ -681,31 +776,50 @@ class Manipulator:
                      attempt: Callable[[Motion], None],
                      aboves: tuple[float, ...] = (0.15, 0.3, -0.05),
                      gaps: tuple[float, float] = (0.03, 0.3),
-                     stances: list[tuple[float, float, float]] | None = None) -> Motion:
+                     stances: list[tuple[float, float, float]] | None = None,
+                     with_here: bool = True, side: str | None = None) -> Motion:
         """Try ``attempt`` (which appends arm segments) from a few base poses and torso
         heights in front of ``furniture``; the first that works is the motion. ``stances``
         (from ``reach_stances``: where the arm has the target in front of it) come first,
-        then where the robot stands; without them, sampled approach poses follow. The robot
-        ends where the motion leaves it; on failure it is restored."""
+        then where the robot stands (unless ``with_here`` is false); without them, sampled
+        approach poses follow. The robot ends where the motion leaves it; on failure it is
+        restored. When arm ``side`` finds no path (kind "motion") and the other arm holds
+        something, that arm is moved to another carry pose once and ``attempt`` retried: two
+        carried items can hem an arm in."""
         start = Pose.of(self.robot)
         reasons: list[str] = []
+        aside_tried = False
         here = tuple(float(v) for v in self.robot.base)
         if stances:
             poses = list(stances)
-            if all(float(np.max(np.abs(np.array(here) - np.array(p)))) > 1e-6
-                   for p in poses):
+            if with_here and all(float(np.max(np.abs(np.array(here) - np.array(p)))) > 1e-6
+                                 for p in poses):
                 poses.append(here)
         else:
             poses = [here]
             poses += approach_poses(self.geo, self.robot, furniture, self.rng,
                                     count=self.approach_tries, gaps=gaps)
+        stuck = False  # the robot cannot leave where it stands: only ``here`` is worth trying
+        leave_known: bool | None = None
         for base in poses:
+            moves = float(np.max(np.abs(np.array(base) - np.array(here)))) > 1e-6
+            if stuck and moves:
+                continue
             for lift in dict.fromkeys(lift_for(self.robot, target_z, a) for a in aboves):
                 start.restore(self.robot)
                 motion = Motion()
                 try:
-                    if float(np.max(np.abs(np.array(base) - self.robot.base))) > 1e-6:
-                        self._go(motion, base)
+                    if moves:
+                        try:
+                            self._go(motion, base)
+                        except PrimitiveFailure as err:
+                            # No drive there: no torso height changes that.
+                            start.restore(self.robot)
+                            if leave_known is None:
+                                leave_known = self._can_leave()
+                            stuck = not leave_known
+                            reasons.append(err.reason)
+                            break
                     if abs(lift - self.robot.lift) > 1e-6:
                         motion.segments.append(Segment("lift", lift_motion(self.geo,
                                                                            self.robot, lift)))
@@ -714,11 +828,60 @@ class Manipulator:
                     return motion
                 except PrimitiveFailure as err:
                     reasons.append(err.reason)
+                    if err.kind != "motion" or side is None or aside_tried:
+                        continue
+                    aside_tried = True
+                    try:
+                        if self._other_arm_aside(motion, side):
+                            attempt(motion)
+                            return motion
+                    except PrimitiveFailure as again:
+                        reasons.append(again.reason)
         start.restore(self.robot)
         raise PrimitiveFailure("unreachable", _summarize(reasons))
 
+    def _can_leave(self) -> bool:
+        """Whether the base can drive off from where it stands (after backing out, as
+        ``_go`` does); the robot is left where it was."""
+        saved = Pose.of(self.robot)
+        try:
+            self._back_out(Motion())
+            return BaseChecker(self.geo, self.robot).valid(*self.robot.base)
+        finally:
+            saved.restore(self.robot)
+
+    def _other_arm_aside(self, motion: Motion, side: str) -> bool:
+        """Move the arm that is not ``side`` out of its way: an empty arm to its tuck, a
+        holding one to the carry pose most unlike its present one (of the first few that
+        are free). False when none can be reached."""
+        geo, robot = self.geo, self.robot
+        other = "left" if side == "right" else "right"
+        arm = robot.arms[other]
+        if arm.held is None:
+            goals = [np.array(TUCK)]
+        else:
+            found = []
+            for q in carry_configs(geo, robot, other, arm.held.grasp, arm.held.item, self.rng):
+                found.append(q)
+                if len(found) >= 6:
+                    break
+            goals = sorted(found, key=lambda q: -float(np.max(np.abs(q - arm.q))))[:2]
+        for q in goals:
+            if float(np.max(np.abs(q - arm.q))) < 0.3:
+                continue
+            result = self.planner.plan_arm(geo, robot, other, q, self.rng)
+            if isinstance(result, MotionPath):
+                motion.add_path("arm", result, other)
+                robot.set_arm(other, q)
+                return True
+        return False
+
     # -------------------------------------------------------------------- grab
-    def grab(self, item: str, furniture: str, side: str) -> Motion:
+    def grab(self, item: str, furniture: str, side: str,
+             then: tuple[str, str] | None = None, suited_only: bool = False) -> Motion:
+        """Take ``item`` from ``furniture`` with hand ``side``. ``then`` (holder, relation):
+        where the plan puts the item next, so that the grasp suits it (see ``for_next``;
+        ``suited_only``: only grasps that suit it)."""
         geo = self.geo
         relation = "inside" if geo.support_of(item) and geo.support_of(item)[1] == "inside" \
             else "on"
@@ -727,6 +890,10 @@ class Manipulator:
         # use: leaving them out here lets the IK budget go to those that can work.
         grasps = [gw for gw in world_grasps(geo, item, furniture, relation)
                   if hand_clear(geo, self.robot, gw[1], frozenset({item}))]
+        if then is not None:
+            grasps = for_next(geo, grasps, *then)
+            if suited_only:
+                grasps = [gw for gw in grasps if suits(geo, float(gw[1][2, 2]), *then)]
         if not grasps:
             raise PrimitiveFailure("grasp", f"no grasp of {item} can be reached from the front "
                                             f"of {furniture}")
@@ -745,6 +912,7 @@ class Manipulator:
                 # Staging and pre-grasp must be free; the grasp itself may touch the item.
                 return (free if k < 2 else touching).valid(q) if k < 3 else True
 
+            deeper, kind = None, "grasp"  # a failure past IK says more than one at IK
             for grasp, world in grasps[:8]:
                 lift = LIFT_ITEM if relation == "inside" else 0.05
                 poses = grab_poses(geo, furniture, world, relation, lift)
@@ -756,11 +924,12 @@ class Manipulator:
                     self._grab_with(motion, item, side, grasp, qs)
                     return
                 except PrimitiveFailure as err:
-                    last = err.reason
-            raise PrimitiveFailure("grasp", last)
+                    deeper = deeper or err.reason
+                    kind = "motion" if err.kind == "motion" else kind
+            raise PrimitiveFailure(kind, deeper or last)
 
         return self.at_furniture(furniture, target_z, attempt, _aboves(relation),
-                                 stances=stances)
+                                 stances=stances, side=side)
 
     def _grab_with(self, motion: Motion, item: str, side: str, grasp: Grasp, qs) -> None:
         """Plan to a staging pose outside the holder, go straight in, close, lift, come
@@ -805,6 +974,67 @@ class Manipulator:
 
     # ------------------------------------------------------------------- place
     def place(self, item: str, furniture: str, relation: str, side: str) -> Motion:
+        """Put the held ``item`` down ``relation`` ``furniture``. When that fails and the
+        hand holds the item in a way that does not suit the place (``suits``: from above
+        into a shelf, level into a basin), the item is set down nearby, taken again with a
+        grasp that suits, and put there: a regrasp, within the one action."""
+        try:
+            return self._place(item, furniture, relation, side)
+        except PrimitiveFailure as err:
+            held = self.robot.arms[side].held
+            if err.kind in ("no_space", "state") or held is None or \
+                    suits(self.geo, float(held.grasp.item_T_grasp[2, 2]), furniture, relation):
+                raise
+            try:
+                return self._regrasp_and_place(item, furniture, relation, side)
+            except PrimitiveFailure:
+                raise err from None
+
+    def _regrasp_and_place(self, item: str, furniture: str, relation: str, side: str
+                           ) -> Motion:
+        geo, robot = self.geo, self.robot
+        held = robot.arms[side].held
+        held_pose = geo.item_poses[item].copy()
+        start = Pose.of(robot)
+        reasons: list[str] = []
+        for holder, regions in set_down_places(geo, robot, furniture, most=1):
+            start.restore(robot)
+            try:
+                down = self._place(item, holder, "on", side, regions=regions, light=True)
+            except PrimitiveFailure as err:
+                reasons.append(err.reason)
+                continue
+            segments = [seg for seg in down.segments if seg.kind != "settle"]
+            spot = next(seg.pose for seg in segments if seg.kind == "release")
+            robot.detach(side)
+            geo.drop_item(item, spot)
+            try:
+                again = self.grab(item, holder, side, then=(furniture, relation),
+                                  suited_only=True)
+                grasp = next(seg.grasp for seg in again.segments if seg.kind == "attach")
+                geo.lift_item(item)
+                robot.attach(side, item, held.shape, grasp)
+                final = self._place(item, furniture, relation, side)
+                return Motion(segments + again.segments + final.segments,
+                              down.planning_time + again.planning_time + final.planning_time,
+                              down.checks + again.checks + final.checks)
+            except PrimitiveFailure as err:
+                reasons.append(err.reason)
+            finally:
+                robot.detach(side)
+                geo.lift_item(item)
+                geo.set_item_pose(item, held_pose)
+                robot.attach(side, item, held.shape, held.grasp)
+        start.restore(robot)
+        raise PrimitiveFailure("place", f"no regrasp of {item} for {furniture} worked: "
+                                        f"{_summarize(reasons)}")
+
+    def _place(self, item: str, furniture: str, relation: str, side: str,
+               regions: tuple[Region, ...] | None = None, light: bool = False) -> Motion:
+        """``place`` without the regrasp (``regions``: on those support regions instead of
+        the piece's own, e.g. the bare top of a cabinet where an item is set down for a
+        moment; ``light``: fewer spots, stances and torso heights, for such a set-down,
+        which has other places to try)."""
         geo, robot = self.geo, self.robot
         arm = robot.arms[side]
         if arm.held is None or arm.held.item != item:
@@ -816,6 +1046,8 @@ class Manipulator:
         side_grasp = abs(a_item[2]) < 0.85  # level or pitched: the approach has a heading
         reach = reach_relation(geo, furniture, relation)
         raise_by = LIFT_ITEM if reach == "inside" else 0.05
+        if regions is None and reach == "inside":
+            regions = by_comfort(geo, furniture, geo.models[furniture].regions_for(relation))
 
         def accept(pose: np.ndarray) -> bool:
             if side_grasp:
@@ -824,7 +1056,12 @@ class Manipulator:
                     return False
             # The hand (open fingers included) must fit where it lets go from: a spot
             # near a basin's wall or a shelf's side can hold the item but not the hand.
-            if not hand_clear(geo, robot, shifted(pose @ grasp.item_T_grasp, 0.0, raise_by)):
+            release = shifted(pose @ grasp.item_T_grasp, 0.0, raise_by)
+            if not hand_clear(geo, robot, release):
+                return False
+            # ... and where it comes in from (the pre-place pose): a glass held pitched,
+            # deep in a basin, has the hand in the basin's front wall there.
+            if not hand_clear(geo, robot, shifted(release, -PRE_GRASP)):
                 return False
             moved, turned = geo.settle_drift(item, pose)
             return moved <= STABLE_DRIFT[0] and turned <= STABLE_DRIFT[1]
@@ -832,10 +1069,11 @@ class Manipulator:
         spots = []
         for _ in range(6):
             spot = find_spot(geo, furniture, relation, shape, self.rng, tries=40,
-                             accept=accept, yaws=self._place_yaws(a_item, side_grasp))
+                             accept=accept, yaws=self._place_yaws(a_item, side_grasp),
+                             regions=regions)
             if spot is not None:
                 spots.append(spot)
-            if len(spots) >= 3:
+            if len(spots) >= (2 if light else 3):
                 break
         if not spots:
             where = "on" if relation == "on" else "inside"
@@ -845,7 +1083,7 @@ class Manipulator:
         relation = reach  # from here on: how the hand reaches it
         stances = reach_stances(geo, robot, furniture, spots[0][:3, 3], side,
                                 reaches_for(robot, target_z, relation),
-                                count=self.approach_tries)
+                                count=2 if light else self.approach_tries)
 
         def attempt(motion: Motion) -> None:
             last = "no placement was reachable"
@@ -854,10 +1092,12 @@ class Manipulator:
             def valid(k: int, q: np.ndarray) -> bool:
                 return holding.valid(q) if k < 3 else True  # down to just above the spot
 
+            deeper, kind = None, "place"  # a failure past IK says more than one at IK
             for spot in spots:
                 world = spot @ grasp.item_T_grasp
                 poses = place_poses(geo, furniture, world, relation, raise_by)
-                qs = ik_chain(robot, side, poses, self.rng, valid=valid)
+                qs = ik_chain(robot, side, poses, self.rng, restarts=6 if light else 14,
+                              valid=valid)
                 if qs is None:
                     last = f"no inverse kinematics to put {item} down there"
                     continue
@@ -865,11 +1105,13 @@ class Manipulator:
                     self._place_with(motion, item, side, spot, qs)
                     return
                 except PrimitiveFailure as err:
-                    last = err.reason
-            raise PrimitiveFailure("place", last)
+                    deeper = deeper or err.reason
+                    kind = "motion" if err.kind == "motion" else kind
+            raise PrimitiveFailure(kind, deeper or last)
 
-        return self.at_furniture(furniture, target_z, attempt, _aboves(relation),
-                                 stances=stances)
+        aboves = _aboves(relation)[:2] if light else _aboves(relation)
+        return self.at_furniture(furniture, target_z, attempt, aboves, stances=stances,
+                                 side=side)
 
     @staticmethod
     def _place_yaws(a_item: np.ndarray, side_grasp: bool) -> list[float]:
@@ -925,9 +1167,15 @@ class Manipulator:
 
     # -------------------------------------------------------------------- doors
     def set_door(self, furniture: str, open_: bool) -> Motion:
-        geo = self.geo
-        if furniture not in geo.doors:
+        """Open or close ``furniture``'s door; with both hands full, one held item is set
+        down for a moment and taken again (``with_free_hand``)."""
+        if furniture not in self.geo.doors:
             raise PrimitiveFailure("state", f"{furniture} has no door")
+        point = self.geo.handle_pose(furniture, 0)[:3, 3]
+        return self.with_free_hand(furniture, point, lambda: self._set_door(furniture, open_))
+
+    def _set_door(self, furniture: str, open_: bool) -> Motion:
+        geo = self.geo
         model = geo.models[furniture]
         target = model.leaves[0].open_angle if open_ else 0.0
         self._free_side()  # fails early, in words, when both hands are full
@@ -953,8 +1201,20 @@ class Manipulator:
                 self._swing(motion, furniture, target)
 
         # A handle sticks out of the front: stand back so the arm is not folded against it.
-        return self.at_furniture(furniture, handle_z, attempt, (0.1, -0.05, 0.25),
-                                 gaps=(0.2, 0.6))
+        try:
+            return self.at_furniture(furniture, handle_z, attempt, (0.1, -0.05, 0.25),
+                                     gaps=(0.2, 0.6))
+        except PrimitiveFailure as err:
+            # In front there may be no room to back out of the leaves' way (a table behind
+            # the robot): stand beside the sweep instead, reaching across to the handles.
+            stances = door_stances(geo, self.robot, furniture, count=self.approach_tries)
+            if not stances:
+                raise
+            try:
+                return self.at_furniture(furniture, handle_z, attempt, (0.1, -0.05, 0.25),
+                                         stances=stances, with_here=False)
+            except PrimitiveFailure:
+                raise err from None
 
     def _step_aside(self, motion: Motion, furniture: str) -> None:
         """Back the base out of the leaves' sweep (their width in front of the piece):
@@ -988,10 +1248,13 @@ class Manipulator:
         raise PrimitiveFailure("blocked", f"the robot cannot get out of the way of the door "
                                           f"of {furniture}: {last}")
 
-    def _sides_toward(self, point: np.ndarray) -> list[str]:
-        """The free arms, the one on the point's side of the robot first."""
+    def _sides_toward(self, point: np.ndarray, free_only: bool = True) -> list[str]:
+        """The free arms (``free_only``; else both), the one on the point's side of the
+        robot first."""
         local = tf.invert(self.robot.base_pose()) @ np.array([*point[:3], 1.0])
         order = ["left", "right"] if local[1] > 0 else ["right", "left"]
+        if not free_only:
+            return order
         free = [s for s in order if self.robot.arms[s].held is None]
         if not free:
             raise PrimitiveFailure("hands", "both hands are full: put something down first")
@@ -1081,10 +1344,16 @@ class Manipulator:
 
     # ------------------------------------------------------------------ switches
     def switch(self, furniture: str, on: bool) -> Motion:
-        geo, robot, planner = self.geo, self.robot, self.planner
-        button = geo.models[furniture].button
+        """Press ``furniture``'s button; with both hands full, as ``set_door``."""
+        button = self.geo.models[furniture].button
         if button is None:
             raise PrimitiveFailure("state", f"{furniture} has no switch")
+        point = (self.geo.frame(furniture) @ np.array([*button, 1.0]))[:3]
+        return self.with_free_hand(furniture, point, lambda: self._switch(furniture, on))
+
+    def _switch(self, furniture: str, on: bool) -> Motion:
+        geo, robot, planner = self.geo, self.robot, self.planner
+        button = geo.models[furniture].button
         point = (geo.frame(furniture) @ np.array([*button, 1.0]))[:3]
         front = np.array([*geo.front(furniture), 0.0])
         side = self._sides_toward(point)[0]
@@ -1118,6 +1387,176 @@ class Manipulator:
                                  gaps=(0.2, 0.6))
 
 
+    # --------------------------------------------------------- a hand for a moment
+    def with_free_hand(self, furniture: str, point: np.ndarray,
+                       plan: Callable[[], Motion]) -> Motion:
+        """``plan()`` (a one-handed motion at ``furniture``, toward ``point``) with a hand
+        free. The domain lets a robot with both hands full open a door or press a switch, as
+        a person does by setting one thing down for a moment: so, within the one action, the
+        item in the hand nearer ``point`` (else the other) goes onto a free, stable spot on a
+        surface nearby (the piece's own top first), the hand does the job, and takes the
+        item again; at the end both hands hold what they held. Nothing is left behind, so
+        the symbolic state (both items held) agrees with the geometry."""
+        robot = self.robot
+        if any(arm.held is None for arm in robot.arms.values()):
+            return plan()
+        start = Pose.of(robot)
+        reasons: list[str] = []
+        places = set_down_places(self.geo, robot, furniture, most=2)
+        for holder, regions in places:
+            for side in self._sides_toward(point, free_only=False):
+                start.restore(robot)
+                try:
+                    return self._around_set_down(furniture, side, holder, regions, plan)
+                except PrimitiveFailure as err:
+                    reasons.append(err.reason)
+        start.restore(robot)
+        where = "no surface is near" if not places else _summarize(reasons)
+        raise PrimitiveFailure("hands", f"both hands are full and neither item can be set "
+                                        f"down for a moment near {furniture}: {where}")
+
+    def _around_set_down(self, furniture: str, side: str, holder: str,
+                         regions: tuple[Region, ...], plan: Callable[[], Motion]) -> Motion:
+        """Set the item in hand ``side`` down on ``regions`` of ``holder``, ``plan()``, take
+        the item again with the same hand, and come back to ``furniture`` if the grab left
+        the robot elsewhere. Planned in the scene as it will be (the item down, the door
+        swung), which is restored afterwards: nothing moves before ``Motion.apply``."""
+        geo, robot = self.geo, self.robot
+        held = robot.arms[side].held
+        item = held.item
+        held_pose = geo.item_poses[item].copy()
+        put = self._place(item, holder, "on", side, regions=regions, light=True)
+        # Taken again at once: no physics settle, the item stays where the hand let it go.
+        segments = [seg for seg in put.segments if seg.kind != "settle"]
+        spot = next(seg.pose for seg in segments if seg.kind == "release")
+        door = geo.doors.get(furniture)
+        angle = door.angle if door is not None else None
+        robot.detach(side)
+        geo.drop_item(item, spot)
+        try:
+            job = plan()
+            for seg in job.segments:
+                if seg.kind == "door":
+                    geo.set_door(seg.furniture, float(seg.value))
+            back = self.grab(item, holder, side)
+            motion = Motion(segments + job.segments + back.segments,
+                            put.planning_time + job.planning_time + back.planning_time,
+                            put.checks + job.checks + back.checks)
+            if not stands_at(geo, robot, furniture, beside=0.4):
+                self._return_to(motion, furniture)
+            return motion
+        finally:
+            if angle is not None and abs(geo.doors[furniture].angle - angle) > 1e-9:
+                geo.set_door(furniture, angle)
+            geo.lift_item(item)
+            geo.set_item_pose(item, held_pose)
+            robot.attach(side, item, held.shape, held.grasp)
+
+    def _return_to(self, motion: Motion, furniture: str) -> None:
+        """Travel posture, then drive to a pose in front of ``furniture``."""
+        self._travel_posture(motion)
+        last = "there is no room to stand in front of it"
+        for goal in approach_poses(self.geo, self.robot, furniture, self.rng, count=4):
+            try:
+                self._go(motion, goal)
+                return
+            except PrimitiveFailure as err:
+                last = err.reason
+        raise PrimitiveFailure("unreachable", f"cannot drive back to {furniture}: {last}")
+
+
+SET_DOWN_RADIUS = 1.3  # metres from the robot to a piece's footprint: near enough to use
+SET_DOWN_HEIGHTS = (0.3, 1.25)  # world heights of a top a hand reaches down onto
+SET_DOWN_MARGIN = 0.05  # metres kept from the edges of a bare top
+
+
+def set_down_places(geo: GeometricScene, robot: MobileManipulator, furniture: str,
+                    most: int = 3) -> list[tuple[str, tuple[Region, ...]]]:
+    """Where a full-handed robot at ``furniture`` may set an item down for a moment: the
+    piece's own top, then the surfaces and tops of pieces near the robot, nearest first;
+    each with the regions to use. A container has no ``on`` region (nothing is meant to
+    stay on it), so its bare top serves, inside the carcass (not over the door)."""
+    found = []
+    xy = np.asarray(robot.base[:2], dtype=float)
+    lo, hi = SET_DOWN_HEIGHTS
+    for fid, model in geo.models.items():
+        frame = geo.frame(fid)
+        piece = geo.piece(fid)
+        # How far the robot is from the piece's footprint (a long counter is near by its end).
+        local = (tf.invert(frame) @ np.array([xy[0], xy[1], 0.0, 1.0]))[:2]
+        outside = np.maximum(np.abs(local) - np.asarray(piece.size[:2]) / 2, 0.0)
+        dist = float(np.linalg.norm(outside))
+        if fid != furniture and dist > SET_DOWN_RADIUS:
+            continue
+        regions = tuple(r for r in model.regions_for("on")
+                        if lo <= frame[2, 3] + r.center[2] <= hi)
+        h = piece.size[2] - 2 * INSET
+        if not model.regions_for("on") and model.regions and lo <= frame[2, 3] + h / 2 <= hi:
+            door = DOOR + 0.004 if model.leaves else 0.0
+            half = (piece.size[0] / 2 - door / 2 - SET_DOWN_MARGIN,
+                    piece.size[1] / 2 - SET_DOWN_MARGIN)
+            if min(half) > 0.05:
+                regions = (Region("on", 0, (-door / 2, 0.0, h / 2), half, 1.0),)
+        if regions:
+            found.append((fid != furniture, dist, fid, regions))
+    found.sort(key=lambda f: f[:3])
+    return [(fid, regions) for _own, _d, fid, regions in found[:most]]
+
+
+AT_FURNITURE = 1.6  # metres from a piece's front face that still count as "at" it
+
+
+def stands_at(geo: GeometricScene, robot: MobileManipulator, furniture: str,
+              beside: float | None = None) -> bool:
+    """Whether the robot stands in front of ``furniture`` (within ``AT_FURNITURE`` of its
+    front face) and faces it: what the symbolic "agent at" a piece means in the scene.
+    ``beside`` (metres) also bounds how far past the piece's sides it may stand."""
+    x, y, yaw = (float(v) for v in robot.base)
+    piece = geo.piece(furniture)
+    local = tf.invert(geo.frame(furniture)) @ np.array([x, y, 0.0, 1.0])
+    facing = math.cos(yaw - (tf.yaw_of(geo.frame(furniture)) + math.pi))
+    if beside is not None and abs(local[1]) > piece.size[1] / 2 + beside:
+        return False
+    return 0 < local[0] - piece.size[0] / 2 < AT_FURNITURE and facing > 0.7
+
+
+def for_next(geo: GeometricScene, grasps: list[tuple[Grasp, np.ndarray]], holder: str,
+             relation: str) -> list[tuple[Grasp, np.ndarray]]:
+    """``grasps`` reordered (stably) for where the item goes next. The hand does not
+    regrasp, so a grasp from above taken off a counter cannot put the item into a shelf
+    (the wrist would be in the shelf above): into a shelf, grasps from the front first;
+    into an open-topped basin, a level grasp leaves the forearm below the rim, so those
+    last."""
+    if holder not in geo.models:
+        return grasps
+    return sorted(grasps, key=lambda gw: not suits(geo, float(gw[1][2, 2]), holder, relation))
+
+
+def suits(geo: GeometricScene, approach_z: float, holder: str, relation: str) -> bool:
+    """Whether a grasp whose approach has world z component ``approach_z`` (the item
+    upright) can put an item ``relation`` ``holder``: not from above into a shelf, not level
+    into an open-topped basin."""
+    if holder not in geo.models:
+        return True
+    if reach_relation(geo, holder, relation) == "inside":
+        return approach_z >= -0.85
+    if relation == "inside":
+        return approach_z <= -0.3
+    return True
+
+
+COMFORT_Z = 0.85  # world height of the shelf a hand reaches into most easily
+
+
+def by_comfort(geo: GeometricScene, furniture: str, regions: tuple[Region, ...]
+               ) -> tuple[Region, ...]:
+    """Shelves in the order a hand reaches into them best: nearest ``COMFORT_Z`` first. The
+    symbolic ``putin`` names no shelf; the lowest level of a fridge (a hand at ankle height,
+    the arm stretched down past the robot's front) is where placements fail most."""
+    z0 = float(geo.frame(furniture)[2, 3])
+    return tuple(sorted(regions, key=lambda r: abs(z0 + r.center[2] - COMFORT_Z)))
+
+
 def reach_relation(geo: GeometricScene, furniture: str, relation: str) -> str:
     """How a hand reaches a spot ``relation`` the piece: "inside" for a shelf entered from
     the front, "on" (from above) for a surface and for an open-topped inside (a basin)."""
@@ -1131,10 +1570,14 @@ def _aboves(relation: str) -> tuple[float, ...]:
 
 
 def spot_owner(geo: GeometricScene, pose: np.ndarray) -> str:
-    """The furniture whose support region contains ``pose`` (what a placed item touches)."""
+    """The furniture a placed item at ``pose`` touches: the piece whose box is nearest the
+    item's centre (inside a shelf, that box holds it). By box, not by centre: a microwave
+    and the cabinet it stands on share their centre's x and y."""
     best, dist = "", float("inf")
     for fid in geo.models:
-        d = float(np.linalg.norm(geo.frame(fid)[:2, 3] - pose[:2, 3]))
+        local = tf.invert(geo.frame(fid)) @ np.append(pose[:3, 3], 1.0)
+        outside = np.maximum(np.abs(local[:3]) - np.asarray(geo.piece(fid).size) / 2, 0.0)
+        d = float(np.linalg.norm(outside))
         if d < dist:
             best, dist = fid, d
     return best

@@ -2,8 +2,8 @@
 
 ``build_scene(scene, state)`` turns a layout (``symplan.world.Scene``) and a world state into
 solids: a floor, walls with doorways, every piece of furniture with its interior and doors
-(``furniture.py``), and every item of the state where the state says it is (the symbolic slot is
-the first choice; when that spot is taken, a free one on the same shelf or surface is sampled).
+(``furniture.py``), and every item of the state where the state says it is (on the symbolic
+slot's level; inside a container where a hand keeps a lane to it, ``find_spot``).
 The PyBullet client is an object the caller may pass (``pybullet_utils.bullet_client``), so
 several worlds can live in one process; the scene owns and closes a client it made itself.
 
@@ -302,7 +302,9 @@ def build_scene(scene: Scene, state: WorldState | None = None, client: BulletCli
                 geo.set_door(fid, models[fid].leaves[0].open_angle)
         for fid in geo.switched_on:
             geo.switched_on[fid] = ("switched-on", fid) in state.facts
-        _place_items(geo, state, rng)
+        # Placement draws from a generator of its own, seeded by one draw from ``rng``: how
+        # many samples a crowded shelf takes then never shifts what the caller draws next.
+        _place_items(geo, state, np.random.default_rng(int(rng.integers(2**63))))
     return geo
 
 
@@ -638,9 +640,14 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
               yaws: list[float] | None = None) -> np.ndarray | None:
     """A collision-free upright pose for an item of ``shape`` on/in ``holder``.
 
-    The symbolic ``hint`` (a world point, from ``slot_position``) is tried first, on the region
-    at its height; then ``tries`` random positions and headings per region (headings from
-    ``yaws``, furniture frame, when given). ``accept(pose)``, if given, is a further test a
+    The symbolic ``hint`` (a world point, from ``slot_position``) picks the region first: the
+    level whose face is nearest the hint's bottom (the geometric levels sit up to a plinth
+    higher than the symbolic ones, so "at or below" would put every hint one level down).
+    Its spot is tried first on that region, then ``tries`` random positions and headings per
+    region (headings from ``yaws``, furniture frame, when given). Inside a container a
+    *reachable* spot (``_lane_free``: a hand's lane to the front) on any level comes before
+    an unreachable one on the hint's level: a robot that has to take the item out again
+    needs the lane more than the slot. ``accept(pose)``, if given, is a further test a
     candidate must pass (the physics stability check).
     """
     model = geo.models[holder]
@@ -652,18 +659,25 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
         sym = tf.planar(piece.center[0], piece.center[1], piece.yaw, piece.center[2])
         hint_local = tf.invert(sym) @ np.array([hint[0], hint[1], hint[2], 1.0])
         bottom = hint_local[2] - shape.half_height
-        candidates.sort(key=lambda r: abs(r.center[2] - bottom) if r.center[2] <= bottom + 0.01
-                        else 10 + r.center[2])
-    for idx, region in enumerate(candidates):
-        if shape.size[2] + GAP > region.clearance:
-            continue
-        z = region.center[2] + shape.half_height + GAP
-        spots: list[tuple[float, float, float]] = []  # (x, y, yaw) in the furniture frame
+        candidates.sort(key=lambda r: abs(r.center[2] - bottom))
+    cache: dict[int, list[tuple[tuple[float, float, float], bool]]] = {}
+
+    def ordered(idx: int, region: Region) -> list[tuple[tuple[float, float, float], bool]]:
+        """The region's candidate spots (x, y, yaw in the furniture frame) with whether each
+        is reachable, in the order they are tried; sampled once, when first needed (a
+        region never needed draws nothing from ``rng``)."""
+        if idx in cache:
+            return cache[idx]
+        spots: list[tuple[float, float, float]] = []
         if hint_local is not None and idx == 0:
             spots.append((float(hint_local[0]), float(hint_local[1]), 0.0))
         for _ in range(tries):
             if yaws:
                 yaw = float(yaws[int(rng.integers(len(yaws)))])
+            elif relation == "inside":
+                # Square to the front, as a shelf is stocked: a grasp from the front then
+                # comes in straight along the item's lane, not across its neighbours'.
+                yaw = float(rng.choice([0.0, math.pi / 2, math.pi, -math.pi / 2]))
             elif rng.random() < 0.7:
                 yaw = float(rng.choice([0.0, math.pi / 2, math.pi, -math.pi / 2]))
             else:
@@ -674,38 +688,113 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
                 continue
             spots.append((region.center[0] + float(rng.uniform(-rx, rx)),
                           region.center[1] + float(rng.uniform(-ry, ry)), yaw))
-        if relation == "inside":
-            # Reachable first: a spot with a free lane to the front, blocking no other
-            # item's lane, front-most first (a hand reaches in from the front).
-            inside = _level_footprints(geo, holder, region)
-            # An open leaf stands at each hinge, a stile's width inside the side wall.
-            jamb = STILE + DOOR if geo.models[holder].leaves else 0.0
-            # Among equals the symbolic slot comes first.
-            hinted = len(spots) and hint_local is not None and idx == 0
-            keyed = [((not _lane_free(sp, shape, region, inside, jamb),
-                       0 if (hinted and k == 0) else 1, -round(sp[0] / 0.05)), k, sp)
-                     for k, sp in enumerate(spots)]
-            spots = [sp for _key, _k, sp in sorted(keyed)]
-        for x, y, yaw in spots:
-            hx, hy = _half_footprint(shape, yaw)
-            if abs(x - region.center[0]) > region.half[0] - hx + 1e-9 \
-                    or abs(y - region.center[1]) > region.half[1] - hy + 1e-9:
+        if relation != "inside":
+            cache[idx] = [(sp, True) for sp in spots]
+            return cache[idx]
+        # Reachable first: a spot with a free lane to the front, blocking no other item's
+        # lane; among those the lane that wastes least width (it hugs a wall or a
+        # neighbour: lanes side by side leave room for more), then the front-most (a hand
+        # reaches in from the front), then the symbolic slot. An unreachable spot at least
+        # leaves the others' lanes free.
+        jambs = leaf_jambs(model)
+        inside = open_lanes(_level_footprints(geo, holder, region), region, jambs)
+        hinted = bool(spots) and hint_local is not None and idx == 0
+        keyed = []
+        for k, sp in enumerate(spots):
+            free = _lane_free(sp, shape, region, inside, jambs)
+            blocks = not free and _blocks_lanes(sp, shape, inside)
+            slack = round(_lane_slack(sp, shape, region, inside, jambs) / 0.02) if free else 0
+            keyed.append(((not free, blocks, slack, -round(sp[0] / 0.05),
+                           0 if (hinted and k == 0) else 1), k, sp, free))
+        cache[idx] = [(sp, free) for _key, _k, sp, free in sorted(keyed)]
+        return cache[idx]
+
+    z_gap = shape.half_height + GAP
+    for reachable in ((True, False) if relation == "inside" else (True,)):
+        for idx, region in enumerate(candidates):
+            if shape.size[2] + GAP > region.clearance:
                 continue
-            pose = frame @ tf.make(tf.rot_z(yaw), (x, y, z))
-            if geo.collides(shape_objects(shape, pose)):
-                continue
-            if accept is not None and not accept(pose):
-                continue
-            return pose
+            for (x, y, yaw), free in ordered(idx, region):
+                if free != reachable:
+                    continue
+                hx, hy = _half_footprint(shape, yaw)
+                if abs(x - region.center[0]) > region.half[0] - hx + 1e-9 \
+                        or abs(y - region.center[1]) > region.half[1] - hy + 1e-9:
+                    continue
+                pose = frame @ tf.make(tf.rot_z(yaw), (x, y, region.center[2] + z_gap))
+                if geo.collides(shape_objects(shape, pose)):
+                    continue
+                if accept is not None and not accept(pose):
+                    continue
+                return pose
     return _stack_spot(geo, holder, relation, shape, accept)
 
 
-LANE = 0.2  # metres: the width a hand needs to reach an item from the front of a shelf
+LANE = 0.21  # metres: the width a hand (the Panda's palm is 20.4 cm across) needs in a shelf
+NARROW_LANE = 0.10  # ... with the palm upright (fingers closing vertically): hand and wrist
+DISH_LANE = 0.11  # metres beside a dish's rim: a pitched rim pinch has half the palm there
+# Below the grasp point of a level grasp whose fingers close horizontally, the wrist (the
+# flange, 4.4 cm either side of the approach axis) and the palm reach this far down: lower
+# items in front do not block that hand's lane.
+UNDER_LEVEL_HAND = 0.05
+UNDER_UPRIGHT_HAND = 0.11  # ... and under the upright palm of a vertically closing grasp
+
+# (y_lo, y_hi, floor): a corridor across the shelf and the height over the shelf below which
+# an item in it is no obstacle.
+Lane = tuple[float, float, float]
+# (x_lo, x_hi, y_lo, y_hi, height, lanes) of an item on a shelf, in the holder's frame.
+Footprint = tuple[float, float, float, float, float, tuple[Lane, ...]]
 
 
-def _level_footprints(geo: GeometricScene, holder: str, region: Region
-                      ) -> list[tuple[float, float, float, float]]:
-    """(x_lo, x_hi, y_lo, y_hi) in the holder's frame of the items standing on ``region``."""
+def hand_lanes(shape: ItemShape, y: float, hy: float) -> tuple[Lane, ...]:
+    """The corridors, in the holder's frame, any one of which a hand needs free from an
+    item at lateral position ``y`` (half width ``hy``) to the front. A dish's rim pinch is
+    pitched along the rim, half the palm out beside the dish (either side). A level grasp
+    from the front has the palm across the corridor (``LANE``) when the fingers close
+    horizontally, only as wide as the item and the wrist when they close vertically; lower
+    items than the hand in front are passed over (the wine glass taken by its bowl over the
+    plates in front of it)."""
+    if shape.family == "dish":
+        return ((y - hy - DISH_LANE, y + hy, 0.0), (y - hy, y + hy + DISH_LANE, 0.0))
+    level = upright = None
+    for g in shape.grasps:
+        a, closing = g.approach, g.item_T_grasp[:3, 1]
+        if abs(a[2]) > 0.1:
+            continue
+        height = float(g.item_T_grasp[2, 3]) + shape.size[2] / 2
+        if abs(closing[2]) < 0.1:
+            level = max(level if level is not None else 0.0, height - UNDER_LEVEL_HAND)
+        elif abs(closing[2]) > 0.9 and height >= UNDER_UPRIGHT_HAND:
+            # (lower, the upright palm would be in the shelf: no lane of its own)
+            upright = max(upright if upright is not None else 0.0, height - UNDER_UPRIGHT_HAND)
+    lanes: list[Lane] = []
+    if upright is not None:
+        half = max(hy, NARROW_LANE / 2)
+        lanes.append((y - half, y + half, upright))
+    half = max(hy, LANE / 2)
+    lanes.append((y - half, y + half, max(level or 0.0, 0.0)))
+    return tuple(lanes)
+
+
+def _lane_slack(spot: tuple[float, float, float], shape: ItemShape, region: Region,
+                others: list[Footprint], jambs: tuple[float, float]) -> float:
+    """Metres between the spot's clear lanes and the nearest wall, leaf or neighbour on the
+    tighter side (smallest for a lane that hugs something)."""
+    x, y, yaw = spot
+    hx, hy = _half_footprint(shape, yaw)
+    wall_lo = region.center[1] - region.half[1] + jambs[0]
+    wall_hi = region.center[1] + region.half[1] - jambs[1]
+    best = math.inf
+    for lo, hi, _floor in _clear_lanes(x - hx, hand_lanes(shape, y, hy), region, others,
+                                       jambs):
+        left = min([lo - wall_lo] + [lo - o[3] for o in others if o[3] <= lo + 1e-9])
+        right = min([wall_hi - hi] + [o[2] - hi for o in others if o[2] >= hi - 1e-9])
+        best = min(best, left, right)
+    return best
+
+
+def _level_footprints(geo: GeometricScene, holder: str, region: Region) -> list[Footprint]:
+    """The ``Footprint``s of the items standing on ``region``."""
     inv = tf.invert(geo.frames[holder])
     out = []
     for item, pose in geo.item_poses.items():
@@ -718,30 +807,70 @@ def _level_footprints(geo: GeometricScene, holder: str, region: Region
                 abs(local[1, 3] - region.center[1]) > region.half[1] + 0.05:
             continue
         yaw = math.atan2(local[1, 0], local[0, 0])
-        hx, hy = _half_footprint(geo.shapes[item], yaw)
-        out.append((local[0, 3] - hx, local[0, 3] + hx, local[1, 3] - hy, local[1, 3] + hy))
+        shape = geo.shapes[item]
+        hx, hy = _half_footprint(shape, yaw)
+        out.append((local[0, 3] - hx, local[0, 3] + hx, local[1, 3] - hy, local[1, 3] + hy,
+                    shape.size[2], hand_lanes(shape, float(local[1, 3]), hy)))
     return out
 
 
+def leaf_jambs(model: FurnitureModel) -> tuple[float, float]:
+    """How far inside the low-y and high-y side walls an open leaf stands (a stile's width
+    and the leaf beside each hinge; nothing on a single leaf's free-edge side)."""
+    lo = hi = 0.0
+    for leaf in model.leaves:
+        if leaf.hinge[1] < 0:
+            lo = STILE + DOOR
+        else:
+            hi = STILE + DOOR
+    return lo, hi
+
+
+def _clear_lanes(x_lo: float, lanes, region: Region, others: list[Footprint],
+                 jambs: tuple[float, float]) -> tuple[tuple[float, float], ...]:
+    """Those of ``lanes`` (of an item whose back is at ``x_lo``) that are clear of the side
+    walls and the open leaves and have no item of ``others`` in them in front of it."""
+    wall_lo = region.center[1] - region.half[1] + jambs[0]
+    wall_hi = region.center[1] + region.half[1] - jambs[1]
+    return tuple(lane for lane in lanes
+                 if wall_lo <= lane[0] and lane[1] <= wall_hi
+                 and not any(o[1] > x_lo and o[3] > lane[0] and o[2] < lane[1]
+                             and o[4] > lane[2] for o in others))
+
+
+def open_lanes(others: list[Footprint], region: Region, jambs: tuple[float, float]
+               ) -> list[Footprint]:
+    """``others`` with only the lanes that are still open (see ``_clear_lanes``): an item
+    whose every lane is taken is out of reach already, and the lanes another item lost
+    need no protecting."""
+    return [(*o[:5], _clear_lanes(o[0], o[5], region, others[:k] + others[k + 1:], jambs))
+            for k, o in enumerate(others)]
+
+
 def _lane_free(spot: tuple[float, float, float], shape: ItemShape, region: Region,
-               others: list[tuple[float, float, float, float]], jamb: float = 0.0) -> bool:
-    """Whether an item at ``spot`` has a lane ``LANE`` wide to the region's front edge that
-    no other item stands in, and stands in no other item's lane."""
+               others: list[Footprint], jambs: tuple[float, float] = (0.0, 0.0)) -> bool:
+    """Whether an item at ``spot`` has one of its ``hand_lanes`` to the region's front edge
+    clear (``_clear_lanes``), and leaves every other item one of its open lanes (``others``
+    from ``open_lanes``)."""
     x, y, yaw = spot
     hx, hy = _half_footprint(shape, yaw)
-    front = region.center[0] + region.half[0] + 0.1
-    half_lane = max(hy, LANE / 2)
-    if abs(y - region.center[1]) > region.half[1] - half_lane - jamb:
-        return False  # the hand would not fit between the item and a side wall
-    for x_lo, x_hi, y_lo, y_hi in others:
-        # The other item in this item's lane (in front of it).
-        if x_hi > x - hx and y_hi > y - half_lane and y_lo < y + half_lane:
-            return False
-        # This item in the other's lane (in front of it).
-        oy, ohalf = (y_lo + y_hi) / 2, max((y_hi - y_lo) / 2, LANE / 2)
-        if x + hx > x_lo and y + hy > oy - ohalf and y - hy < oy + ohalf and x + hx < front:
-            return False
-    return True
+    if not _clear_lanes(x - hx, hand_lanes(shape, y, hy), region, others, jambs):
+        return False
+    return not _blocks_lanes(spot, shape, others)
+
+
+def _blocks_lanes(spot: tuple[float, float, float], shape: ItemShape,
+                  others: list[Footprint]) -> bool:
+    """Whether an item at ``spot`` stands in front of another item in every one of its
+    (open) lanes."""
+    x, y, yaw = spot
+    hx, hy = _half_footprint(shape, yaw)
+    height = shape.size[2]
+    for x_lo, _x_hi, _y_lo, _y_hi, _height, lanes in others:
+        if lanes and x + hx > x_lo and all(y + hy > lo and y - hy < hi and height > floor
+                                           for lo, hi, floor in lanes):
+            return True
+    return False
 
 
 STACKABLE = ("disc", "box", "tray", "cushion")

@@ -389,6 +389,10 @@ DISH_WALL = 0.01  # radial thickness of a dish's rim wall
 DISH_BASE = 0.006  # thickness of its floor
 DISH_SEGMENTS = 12  # boxes the rim wall is built from (PyBullet has no ring primitive)
 DISH_PINCH = 0.012  # how far below the rim's top the fingers' closing line runs
+DISH_PITCH = math.radians(70)  # a pitched rim pinch: the approach this far off vertical
+# ... closes a little higher on the wall: the tilted fingertips reach lower than upright ones,
+# and 12 mm down they would graze the shelf beside the dish.
+DISH_PINCH_PITCHED = 0.007
 
 
 def _dish_parts(r: float, height: float, color) -> list[Part]:
@@ -420,6 +424,18 @@ def _dish_grasps(r: float, top: float, n: int = 8) -> list[Grasp]:
         d = (math.cos(th), math.sin(th), 0.0)
         out += _pair((rc * d[0], rc * d[1], top - DISH_PINCH), (0, 0, -1), d, DISH_WALL,
                      f"rim{k}")
+    # The same pinches with the hand pitched along the rim (the fingers still close radially
+    # across the wall): the wrist then leans back over the hand instead of standing above
+    # it, 11 cm lower, so a plate on a 0.3 m shelf level can be taken from the front.
+    pc, ps = math.cos(DISH_PITCH), math.sin(DISH_PITCH)
+    for k in range(n):
+        th = 2 * math.pi * k / n
+        d = (math.cos(th), math.sin(th), 0.0)
+        for sign, tag in ((1, "a"), (-1, "b")):
+            t = (-sign * math.sin(th), sign * math.cos(th))
+            out += _pair((rc * d[0], rc * d[1], top - DISH_PINCH_PITCHED),
+                         (ps * t[0], ps * t[1], -pc), d, DISH_WALL,
+                         f"rim{k}{tag}p{round(math.degrees(DISH_PITCH))}")
     return out
 
 

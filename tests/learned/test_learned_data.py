@@ -96,3 +96,33 @@ def test_bad_dataset_paths(tmp_path, toy_setup):
     with pytest.raises(InputError) as err:
         row_groups(step_files(tmp_path / "bad"))
     assert "part-0.parquet" in str(err.value)
+
+
+def test_batched_featurisation_equals_one_step_at_a_time(toy_data, toy_setup):
+    """``encode_all`` (one tokenizer call per batch, through the fast tokenizer's backend) gives
+    what ``encode`` and ``tokenizer(text)`` give, for the word-level and the MiniLM tokenizer."""
+    import pyarrow.parquet as pq
+
+    from learned.backbones import minilm_path
+    from learned.data import row_to_step
+
+    vocab, _, tokenizer = toy_setup
+    rows = pq.read_table(step_files(toy_data)[0]).to_pylist()[:40]
+    tokenizers = [tokenizer]
+    if minilm_path() is not None:
+        from transformers import AutoTokenizer
+
+        tokenizers.append(AutoTokenizer.from_pretrained(str(minilm_path())))
+    for tok in tokenizers:
+        for features in (FeatureConfig(), FeatureConfig(history_mode="blocks")):
+            steps = [row_to_step(r, features=features) for r in rows]
+            one = Featurizer(TextEncoder(tok), vocab, features)
+            many = Featurizer(TextEncoder(tok), vocab, features)
+            expected, got = [one.encode(s) for s in steps], many.encode_all(steps)
+            for a, b in zip(expected, got, strict=True):
+                assert (a.goal_ids, a.history_ids, a.name_ids, a.node_ids, a.verb, a.objects) \
+                    == (b.goal_ids, b.history_ids, b.name_ids, b.node_ids, b.verb, b.objects)
+                assert (a.states == b.states).all() and (a.positions == b.positions).all()
+        texts = ["I have walked to the kitchen.", "put two plates inside the dishwasher", ""]
+        assert TextEncoder(tok).encode_many(texts) == [
+            list(tok(t, add_special_tokens=False)["input_ids"]) for t in texts]

@@ -78,3 +78,19 @@ def test_template_vocabulary_covers_novel_goals():
              for w in s.split()}
     novel = goal_text("INSIDE(milk, dishwasher):2; INSIDE(plate, fridge):3")
     assert set(novel.replace(",", "").replace(".", "").split()) <= words
+
+
+def test_word_tokenizer_shares_the_singular_token_with_its_plural():
+    pytest.importorskip("tokenizers")
+    from learned.backbones import word_tokenizer
+
+    tok = word_tokenizer(["plate", "waterglass", "dishwasher", "sink"])
+    text = goal_text("INSIDE(plate, dishwasher):2; INSIDE(waterglass, sink):3")
+    tokens = tok.tokenize(text)
+    assert tokens[:5] == ["put", "two", "plate", "##s", "inside"]
+    assert ["waterglass", "##es"] == tokens[tokens.index("three") + 1:][:2]
+    assert tok.unk_token not in tokens
+    history = history_text([PastAction("putin", ("plate", "dishwasher"))])
+    assert tok.unk_token not in tok.tokenize(history)
+    # one id per stem: the goal's "plates" and the node "plate" meet in the embedding table
+    assert tok("plates")["input_ids"][0] == tok("plate")["input_ids"][0]

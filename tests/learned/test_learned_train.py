@@ -75,8 +75,9 @@ def test_resume_gives_the_same_result_as_an_uninterrupted_run(tmp_path, packing)
         calls["n"] += 1
         return calls["n"] == 5
 
-    cut = train(config(tmp_path / "cut"), should_stop=stop_at_5)
+    cut = train(config(tmp_path / "first"), should_stop=stop_at_5)
     assert cut.status == "interrupted" and cut.step == 5
+    (tmp_path / "first").rename(tmp_path / "cut")  # a run directory may move between sessions
     resumed = train(config(tmp_path / "cut"), resume=True)
     assert whole.status == resumed.status == "finished" and resumed.step == 12
     a, b = _state(tmp_path / "whole"), _state(tmp_path / "cut")

@@ -1,0 +1,200 @@
+"""A compact GPT-2 forward over a flat list of tokens, for the LID policy's causal backbone.
+
+Why not just call the Hugging Face ``GPT2Model``: the policy's sequences are short, ragged and
+share prefixes (``learned/packing.py``), and the padded ``[batch, length, width]`` layout the HF
+module needs makes a 2-layer, 128-wide model spend most of its time on padding, on building 4D
+masks and on per-call module overhead. Here every linear layer, layer norm, GELU and dropout
+runs on the real tokens only, ``[T, width]``, and attention alone is told who sees whom:
+
+- the tokens of one forward are a flat tensor, in any order; ``positions [T]`` are their GPT-2
+  position ids;
+- attention runs in ``AttentionBlock``\\ s, padded groups of query tokens each with its own key
+  list, which may include keys and values computed by an earlier forward (``past``: the
+  evaluation cache); ``causal_block`` builds the one kind the policy needs, "this sequence,
+  causally, queries from slot ``start`` on".
+
+The weights are the HF module's own parameters, read in place (``backbone.h[i].attn.c_attn``
+...), so checkpoints, ``from_pretrained`` and fine-tuning are untouched and the two forwards
+can be compared on one model (``tests/learned/test_learned_gpt2.py``: equal within 1e-5).
+``GPT2Shape.of`` says whether a backbone is a GPT-2 this forward reproduces; anything else
+keeps the HF forward.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+@dataclass(frozen=True)
+class GPT2Shape:
+    """What the forward needs from a GPT-2 config (the weights come from the module)."""
+
+    n_layer: int
+    n_head: int
+    n_embd: int
+    layer_norm_epsilon: float
+    embd_pdrop: float
+    resid_pdrop: float
+    attn_pdrop: float
+    scale_attn_weights: bool = True
+    scale_attn_by_inverse_layer_idx: bool = False
+
+    @property
+    def head_dim(self) -> int:
+        return self.n_embd // self.n_head
+
+    def scaling(self, layer: int) -> float:
+        scale = self.head_dim ** -0.5 if self.scale_attn_weights else 1.0
+        if self.scale_attn_by_inverse_layer_idx:
+            scale /= float(layer + 1)
+        return scale
+
+    @classmethod
+    def of(cls, backbone: nn.Module) -> GPT2Shape | None:
+        """The shape of a Hugging Face ``GPT2Model``, or None for any other model."""
+        try:
+            from transformers import GPT2Model
+        except ImportError:  # pragma: no cover - transformers is a dependency of learned/
+            return None
+        config = getattr(backbone, "config", None)
+        if type(backbone) is not GPT2Model or config is None or config.add_cross_attention:
+            return None
+        if getattr(config, "pruned_heads", None):
+            return None
+        return cls(int(config.n_layer), int(config.n_head), int(config.n_embd),
+                   float(config.layer_norm_epsilon), float(config.embd_pdrop),
+                   float(config.resid_pdrop), float(config.attn_pdrop),
+                   bool(config.scale_attn_weights),
+                   bool(config.scale_attn_by_inverse_layer_idx))
+
+
+@dataclass
+class AttentionBlock:
+    """``G`` padded rows of queries: row ``g``'s ``Q`` query tokens (``queries``, indices of
+    this forward's tokens) attend to its ``K`` keys (``keys``, indices into the key pool: the
+    ``past`` tokens first, then this forward's) where ``bias`` is 0; it is the dtype's minimum
+    elsewhere. ``bias`` None: plain causal attention over ``keys == queries`` (rows of whole
+    sequences, padded at the end), which the fused kernel does without reading a mask and
+    skipping the upper triangle. ``real`` marks the query slots that are tokens."""
+
+    queries: torch.Tensor  # [G, Q] long
+    keys: torch.Tensor  # [G, K] long
+    bias: torch.Tensor | None  # [G, 1, Q, K] float, added to the attention scores
+    real: torch.Tensor  # [G, Q] bool
+
+
+def causal_block(sequences: torch.Tensor, lengths: torch.Tensor, start: torch.Tensor,
+                 n_past: int = 0, dtype: torch.dtype = torch.float32) -> AttentionBlock:
+    """Row ``g`` is a causal sequence of key-pool indices ``sequences[g, :lengths[g]]``; its
+    slots from ``start[g]`` on are this forward's tokens and query, each seeing the slots up to
+    itself. Slots before ``start`` are keys only (a shared prefix, or cached past tokens)."""
+    device = sequences.device
+    g, width = sequences.shape
+    if n_past == 0 and not bool(start.any()):
+        # Whole sequences: causal alone keeps every real query off the padding at the end.
+        real = torch.arange(width, device=device)[None, :] < lengths[:, None]
+        index = torch.where(real, sequences, torch.zeros_like(sequences))
+        if width == 0:
+            index, real = index.new_zeros(g, 1), real.new_zeros(g, 1)
+        return AttentionBlock(index, index, None, real)
+    count = lengths - start
+    q = max(1, int(count.max())) if g else 1
+    step = torch.arange(q, device=device)
+    slot = start[:, None] + step[None, :]  # [G, Q] the query's place in its sequence
+    real = step[None, :] < count[:, None]
+    slot = torch.where(real, slot, torch.zeros_like(slot))
+    queries = torch.where(real, sequences.gather(1, slot.clamp(max=max(0, width - 1))) - n_past,
+                          torch.zeros_like(slot))
+    key_slot = torch.arange(width, device=device)
+    allowed = (key_slot[None, None, :] <= slot[:, :, None]) \
+        & (key_slot[None, :] < lengths[:, None])[:, None, :]
+    keys = torch.where(key_slot[None, :] < lengths[:, None], sequences,
+                       torch.zeros_like(sequences))
+    bias = torch.zeros(allowed.shape, dtype=dtype, device=device)
+    bias = bias.masked_fill(~allowed, torch.finfo(dtype).min)
+    return AttentionBlock(queries, keys, bias[:, None], real)
+
+
+@dataclass
+class TokenGraph:
+    """The attention blocks of one forward and, for each of its ``T`` tokens, the row of the
+    blocks' concatenated query slots that holds its output (every token queries exactly once)."""
+
+    blocks: list[AttentionBlock]
+    order: torch.Tensor  # [T] long
+
+    @classmethod
+    def of(cls, blocks: list[AttentionBlock], n_tokens: int) -> TokenGraph:
+        device = blocks[0].queries.device
+        order = torch.full((n_tokens,), -1, dtype=torch.long, device=device)
+        offset = 0
+        for b in blocks:
+            flat = torch.nonzero(b.real.reshape(-1)).squeeze(-1)
+            order[b.queries.reshape(-1)[flat]] = flat + offset
+            offset += b.real.numel()
+        if n_tokens and int(order.min()) < 0:
+            raise ValueError("every token must be a query of exactly one attention block")
+        return cls(blocks, order)
+
+
+Past = list[torch.Tensor]  # per layer: keys and values side by side, [P, 2 * width]
+
+
+def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
+    """``F.dropout``'s distribution (keep with probability ``1 - p``, scale by ``1 / (1 - p)``)
+    from one uniform draw per element: torch's CPU Bernoulli sampler costs twice as much."""
+    if not training or p <= 0.0:
+        return x
+    return x * ((torch.rand_like(x) >= p) * (1.0 / (1.0 - p)))
+
+
+def forward(backbone: nn.Module, shape: GPT2Shape, embeds: torch.Tensor,
+            positions: torch.Tensor, graph: TokenGraph, past: Past | None = None,
+            keep_kv: bool = False) -> tuple[torch.Tensor, Past | None]:
+    """``GPT2Model(inputs_embeds=...)`` on flat tokens ``embeds [T, d]``: the final hidden
+    states ``[T, d]`` and, with ``keep_kv``, each layer's keys and values of these tokens
+    (``past`` of a later forward: the key pool is ``past`` then these tokens).
+
+    Dropout (embedding, residual, attention weights) follows ``backbone.training`` with the
+    config's rates, as in the HF module."""
+    training = backbone.training
+    h, hd, d = shape.n_head, shape.head_dim, shape.n_embd
+    x = embeds + backbone.wpe(positions)
+    x = dropout(x, shape.embd_pdrop, training)
+    kept: Past = []
+    for layer, block in enumerate(backbone.h):
+        attn = block.attn
+        a = F.layer_norm(x, (d,), block.ln_1.weight, block.ln_1.bias, block.ln_1.eps)
+        qkv = torch.addmm(attn.c_attn.bias, a, attn.c_attn.weight)  # [T, 3d]
+        kv = qkv[:, d:]
+        if keep_kv:
+            kept.append(kv)
+        kv_pool = torch.cat([past[layer], kv]) if past is not None else kv
+        outs = []
+        for b in graph.blocks:
+            rows, width = b.queries.shape
+            if b.bias is None:  # keys are the queries: one gather
+                qb, kb, vb = qkv[b.queries.reshape(-1)].view(rows, width, 3, h, hd).permute(
+                    2, 0, 3, 1, 4)
+            else:
+                qb = qkv[b.queries.reshape(-1), :d].view(rows, width, h, hd).transpose(1, 2)
+                kb, vb = kv_pool[b.keys.reshape(-1)].view(rows, -1, 2, h, hd).permute(
+                    2, 0, 3, 1, 4)
+            ob = F.scaled_dot_product_attention(
+                qb, kb, vb, attn_mask=b.bias, is_causal=b.bias is None,
+                dropout_p=shape.attn_pdrop if training else 0.0, scale=shape.scaling(layer))
+            outs.append(ob.transpose(1, 2).reshape(rows * width, d))
+        a = (outs[0] if len(outs) == 1 else torch.cat(outs))[graph.order]
+        a = torch.addmm(attn.c_proj.bias, a, attn.c_proj.weight)
+        x = x + dropout(a, shape.resid_pdrop, training)
+        mlp = block.mlp
+        a = F.layer_norm(x, (d,), block.ln_2.weight, block.ln_2.bias, block.ln_2.eps)
+        a = mlp.act(torch.addmm(mlp.c_fc.bias, a, mlp.c_fc.weight))
+        a = torch.addmm(mlp.c_proj.bias, a, mlp.c_proj.weight)
+        x = x + dropout(a, shape.resid_pdrop, training)
+    ln = backbone.ln_f
+    return F.layer_norm(x, (d,), ln.weight, ln.bias, ln.eps), (kept if keep_kv else None)
