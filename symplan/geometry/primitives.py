@@ -909,8 +909,11 @@ class Manipulator:
             touching = ArmChecker(geo, self.robot, side, ignore=frozenset({item}))
 
             def valid(k: int, q: np.ndarray) -> bool:
-                # Staging and pre-grasp must be free; the grasp itself may touch the item.
-                return (free if k < 2 else touching).valid(q) if k < 3 else True
+                # Staging and pre-grasp must be free; from the grasp on the arm may touch the
+                # item. Checking the lifted and backing-out poses here too (the arm only: the
+                # item is not attached yet) lets IK try another elbow posture for a branch
+                # that fits at the grasp but meets the shelf above once lifted.
+                return (free if k < 2 else touching).valid(q)
 
             deeper, kind = None, "grasp"  # a failure past IK says more than one at IK
             for grasp, world in grasps[:8]:
