@@ -35,7 +35,6 @@ expert finds nothing around them it plans for the whole goal in the belief's mos
 
 from __future__ import annotations
 
-import inspect
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
@@ -308,9 +307,6 @@ def solve_grounded(world: HouseholdWorld, state: WorldState, goal: Goal, plan: S
     t0 = time.perf_counter()
     constraints = GeometricConstraints(retries)
     todo = list(plan)
-    # The rest of the plan lets a grab pick a grasp for where the item goes next; an
-    # executor whose step takes no ``upcoming`` (a scripted stand-in) just steps.
-    looks_ahead = "upcoming" in inspect.signature(executor.step).parameters
     steps, executed = [], []
     replans = 0
     stop = ""
@@ -335,10 +331,8 @@ def solve_grounded(world: HouseholdWorld, state: WorldState, goal: Goal, plan: S
             stop = "max_actions"
             break
         action = todo[0]
-        if looks_ahead:
-            step, state = executor.step(state, action, upcoming=todo[1:])
-        else:
-            step, state = executor.step(state, action)
+        # The rest of the plan lets a grab pick a grasp for where the item goes next.
+        step, state = executor.step(state, action, upcoming=todo[1:])
         steps.append(step)
         if step.ok:
             executed.append(step.action)

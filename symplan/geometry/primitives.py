@@ -248,6 +248,7 @@ def room_pose(geo: GeometricScene, robot: MobileManipulator, room: str,
 
 
 DOOR_REACH = 0.55  # metres from a shoulder to a handle's pre-grasp point a stance aims at
+HANDLE_OUT = 0.05  # metres a handle stands off a leaf's face
 
 
 def leaf_sweep(geo: GeometricScene, furniture: str, margin: float = 0.03) -> np.ndarray:
@@ -264,9 +265,6 @@ def leaf_sweep(geo: GeometricScene, furniture: str, margin: float = 0.03) -> np.
                     local = leaf.hinge_pose(angle) @ np.array([off, sign * r, 0.0, 1.0])
                     pts.append(local[:2])
     return np.array(pts).reshape(-1, 2)
-
-
-HANDLE_OUT = 0.05  # metres a handle stands off a leaf's face
 
 
 def door_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,

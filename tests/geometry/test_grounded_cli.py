@@ -30,7 +30,7 @@ class ScriptedExecutor:
         self.fail = {k: list(v) for k, v in fail.items()}
         self.attempts: list[str] = []
 
-    def step(self, state, action):
+    def step(self, state, action, upcoming=()):
         text = "(" + " ".join(self.world.complete(state, action)) + ")"
         self.attempts.append(text)
         kinds = self.fail.get(text)
@@ -193,7 +193,7 @@ class NothingFits(ScriptedExecutor):
     def __init__(self, world, state, seed=0, gui=False) -> None:
         super().__init__(world, {})
 
-    def step(self, state, action):
+    def step(self, state, action, upcoming=()):
         text = "(" + " ".join(self.world.complete(state, action)) + ")"
         if text.startswith(("(putback", "(putin")):
             return GroundedStep(text, False, "no free, stable spot", "no_space"), state
