@@ -68,6 +68,12 @@ class UsageError(InputError):
 
     exit_code = ExitCode.USAGE_ERROR
 
+
+def missing_extra(command: str, extra: str, err: ModuleNotFoundError) -> UsageError:
+    """The error for a command whose optional dependencies (``symplan[extra]``) are absent."""
+    return UsageError(f"{command} needs the {extra} extra ({err.name} is missing): "
+                      f"pip install 'symplan[{extra}]'", command)
+
 class PDDLSyntaxError(InputError):
     """The text is not well-formed PDDL at this position; ``expected`` says what would have been."""
 

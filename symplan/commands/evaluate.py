@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from symplan.errors import UsageError
+from symplan.errors import UsageError, missing_extra
 
 EXIT_CODES_HELP = """exit codes:
   0   evaluated; results in RUN/eval/ (results.md, results.json, splits.png, learning_curve.png)
@@ -53,8 +53,7 @@ def run(args: argparse.Namespace) -> int:
         from learned.backbones import prepare_runtime
         from learned.evaluate import evaluate_run
     except ModuleNotFoundError as err:
-        raise UsageError(f"symplan evaluate needs the learned extra ({err.name} is missing): "
-                          "pip install 'symplan[learned]'", "symplan evaluate") from None
+        raise missing_extra("symplan evaluate", "learned", err) from None
     prepare_runtime(args.threads)
     result = None
     for split in splits:

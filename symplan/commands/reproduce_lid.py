@@ -7,7 +7,7 @@ import shlex
 import signal
 import sys
 
-from symplan.errors import ExitCode, UsageError
+from symplan.errors import ExitCode, missing_extra
 
 EXIT_CODES_HELP = """exit codes:
   0   every run trained and evaluated; the report is in RESULTS (default OUT/results)
@@ -90,9 +90,7 @@ def run(args: argparse.Namespace) -> int:
         from learned.backbones import minilm_path, prepare_runtime
         from learned.reproduce import ReproConfig, replace, reproduce
     except ModuleNotFoundError as err:
-        raise UsageError(f"symplan reproduce-lid needs the learned extra ({err.name} is "
-                         "missing): pip install 'symplan[learned]'", "symplan reproduce-lid"
-                         ) from None
+        raise missing_extra("symplan reproduce-lid", "learned", err) from None
     config = ReproConfig.quick(args.out) if args.quick else ReproConfig(args.out)
     backbone = args.backbone
     if backbone is None and not args.quick and minilm_path() is None:

@@ -6,7 +6,7 @@ import argparse
 import signal
 import sys
 
-from symplan.errors import ExitCode, UsageError
+from symplan.errors import ExitCode, missing_extra
 
 EXIT_CODES_HELP = """exit codes:
   0   trained (or the run was already complete)
@@ -73,8 +73,7 @@ def run(args: argparse.Namespace) -> int:
         from learned.features import FeatureConfig
         from learned.train import TrainConfig, train
     except ModuleNotFoundError as err:
-        raise UsageError(f"symplan train needs the learned extra ({err.name} is missing): "
-                          "pip install 'symplan[learned]'", "symplan train") from None
+        raise missing_extra("symplan train", "learned", err) from None
     import dataclasses
 
     prepare_runtime(args.threads)
