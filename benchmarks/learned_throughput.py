@@ -10,9 +10,10 @@ median over ``--repeats`` timed windows of ``--steps`` steps; "model" times the 
 prepared beforehand, "end to end" includes reading the Parquet shards and featurising (one
 process, no DataLoader workers). Evaluation throughput is full episodes in the household env
 (each run to the 70-step limit, because an untrained policy never finishes: the worst case),
-``--parallel`` episodes stepped together. Prints one Markdown table. "per CPU-s" divides by the
-process's CPU time instead of wall time: with ``--threads 1`` it is what one dedicated core
-does, a figure that stays meaningful on a machine shared with other jobs.
+``--parallel`` episodes stepped together, in this process (rollout workers and a trained
+policy: ``benchmarks/learned_eval_throughput.py``). Prints one Markdown table. "per CPU-s"
+divides by the process's CPU time instead of wall time: with ``--threads 1`` it is what one
+dedicated core does, a figure that stays meaningful on a machine shared with other jobs.
 
 The GPT-2 2x128 policy appears three ways, side by side: "before" is the per-step forward as it
 first was (the Hugging Face GPT-2 module on padded rows, sliding history, tanh-GELU, no
@@ -21,14 +22,24 @@ evaluation cache); "per step" is today's per-step path (the compact GPT-2 forwar
 histories and trains on runs of consecutive steps of an episode, computing each run's goal and
 history once (``learned/packing.py``). "positions/sample" counts the transformer positions a
 training step computes per sample (real ones: the compact forward computes no others).
+
+A second table times `symplan train`'s own loop (``learned.train.train``: data, forward,
+backward, AdamW, logs; no checkpoints but the last) with ``--procs`` processes side by side, for
+the packed cases (or every case ``--only`` names but "before"): "1" is one process with
+``--threads`` torch threads, "2" two data-parallel processes of one thread each. Median over
+the ``--repeats`` log windows of ``--steps`` steps after a first, warm-up window; "per CPU-s"
+divides by the CPU time of every process. ``--loop-only`` prints only that table (the quick
+check: under a minute for one case).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -123,6 +134,26 @@ def time_end_to_end(policy, dataset: ParquetSteps, steps: int, repeats: int) -> 
     return statistics.median(rates)
 
 
+def time_train_loop(variant: str, backbone: str, features, chunk: int, data: str,
+                    batch_size: int, procs: int, steps: int, repeats: int,
+                    workers: int = 0) -> tuple[float, float]:
+    """Median samples per wall second and per CPU second (all processes) of the training
+    loop's log windows, the first window left out (first reads, allocator, process start)."""
+    from learned.train import TrainConfig, train
+
+    windows = []
+    with tempfile.TemporaryDirectory() as out:
+        config = TrainConfig(policy=variant, data=data, out=str(Path(out) / "run"),
+                             backbone=backbone, seed=0, batch_size=batch_size,
+                             max_steps=steps * (repeats + 1), log_every=steps,
+                             checkpoint_every=10**9, tensorboard=False, episode_chunk=chunk,
+                             features=features, procs=procs, workers=workers)
+        train(config, progress=lambda step, total, row: windows.append(row))
+    timed = windows[1:]
+    return (statistics.median(r["samples"] / r["window_s"] for r in timed),
+            statistics.median(r["samples"] / r["cpu_s"] for r in timed))
+
+
 def time_evaluation(policy, tokenizer, episodes: int, parallel: int, repeats: int,
                     use_cache: bool = True) -> tuple[float, float, float]:
     """Median episodes per wall second, steps per wall second, episodes per CPU second."""
@@ -149,6 +180,13 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--history-window", type=int, default=10)
     parser.add_argument("--only", default=None, help="comma-separated case numbers (1-based)")
+    parser.add_argument("--procs", default="1,2",
+                        help="training-loop table: comma-separated process counts ('' for none)")
+    parser.add_argument("--workers", type=int, default=0,
+                        help="training-loop table: DataLoader workers per training process (their "
+                        "CPU time is not in 'per CPU-s')")
+    parser.add_argument("--loop-only", action="store_true",
+                        help="only the training-loop table (no model-only or evaluation timing)")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -161,11 +199,19 @@ def main() -> None:
     wanted = {int(x) for x in args.only.split(",")} if args.only else None
     print(f"data: {args.data} ({rows} steps), batch {args.batch_size}, torch threads "
           f"{torch.get_num_threads()}, history window {args.history_window}\n")
-    print("| policy | params | positions/sample | train samples/s (model) | per CPU-s | "
-          "train samples/s (end to end) | eval episodes/s | per CPU-s | eval steps/s |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    if not args.loop_only:
+        print("| policy | params | positions/sample | train samples/s (model) | per CPU-s | "
+              "train samples/s (end to end) | eval episodes/s | per CPU-s | eval steps/s |")
+        print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    loop_cases = []
     for k, (label, variant, backbone, mode) in enumerate(CASES, 1):
         if wanted is not None and k not in wanted:
+            continue
+        # "before" is not a setting of `symplan train`; without --only, the packed cases only
+        # (the loop runs (repeats + 1) windows per process count: minutes for the slow ones).
+        if mode != BEFORE and (wanted is not None or mode == PACKED):
+            loop_cases.append((label, variant, backbone, mode))
+        if args.loop_only:
             continue
         if backbone == "minilm":
             path = minilm_path()
@@ -200,6 +246,37 @@ def main() -> None:
               f"{cpu_rate:.0f} | {e2e_rate:.0f} | {eval_rate:.1f} | {eval_cpu:.1f} | "
               f"{step_rate:.0f} |",
               flush=True)
+    procs = [int(x) for x in args.procs.split(",") if x.strip()]
+    if procs and loop_cases:
+        print_loop_table(args, base, loop_cases, procs)
+
+
+def print_loop_table(args, base: FeatureConfig, cases, procs: list[int]) -> None:
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"\ntraining loop (`symplan train`, end to end), {args.steps} steps per window, "
+          f"median of {args.repeats}; 1 process runs {torch.get_num_threads()} torch "
+          f"thread(s), more processes one each; {args.workers} DataLoader workers per process; "
+          f"load average {load}\n")
+    head = " | ".join(f"{n} proc{'s' * (n > 1)}: samples/s | per CPU-s" for n in procs)
+    ratios = " | ".join(f"{n} : {procs[0]}" for n in procs[1:])
+    print(f"| policy | {head} |" + (f" {ratios} |" if ratios else ""))
+    print("| --- |" + " ---: | ---: |" * len(procs) + " ---: |" * (len(procs) - 1))
+    for label, variant, backbone, mode in cases:
+        if backbone == "minilm":
+            path = minilm_path()
+            if path is None:
+                continue
+            backbone = str(path)
+        features = variant_features(variant, base)
+        chunk = 0
+        if mode == PACKED:
+            features = dataclasses.replace(features, history_mode="blocks")
+            chunk = features.history_block
+        rates = [time_train_loop(variant, backbone, features, chunk, args.data, args.batch_size,
+                                 n, args.steps, args.repeats, args.workers) for n in procs]
+        cells = " | ".join(f"{w:.0f} | {c:.0f}" for w, c in rates)
+        ratio = " | ".join(f"{w / rates[0][0]:.2f}" for w, _ in rates[1:])
+        print(f"| {label} | {cells} |" + (f" {ratio} |" if ratio else ""), flush=True)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,10 @@ alone. That makes two things exact rather than approximate:
   have seen from ``b`` on, without reading the ones before;
 - worker sharding: with K DataLoader workers, worker k builds batches ``b0+k, b0+k+K, ...``; the
   DataLoader's round-robin over workers then reproduces the single-process order, so results do not
-  depend on the number of workers.
+  depend on the number of workers;
+- data parallelism: with ``part=(rank, parts)`` every training process walks the same batches and
+  keeps a contiguous share of each, cut where the estimated work balances (``share_bounds``), so
+  the processes together see exactly the batch one process would.
 
 The column layout read here is the one ``docs/dataset.md`` documents; ``row_to_step`` is the one
 place that knows it.
@@ -168,10 +171,13 @@ class ParquetSteps(IterableDataset):
 
     def __init__(self, root: str | Path, featurizer: Featurizer, batch_size: int, seed: int,
                  window_rows: int = 16384, bucket_batches: int = 16,
-                 extra_columns: Sequence[str] = (), episode_chunk: int = 0) -> None:
+                 extra_columns: Sequence[str] = (), episode_chunk: int = 0,
+                 part: tuple[int, int] = (0, 1)) -> None:
         super().__init__()
         if batch_size < 1:
             raise ValueError("batch_size must be positive")
+        if not 0 <= part[0] < part[1]:
+            raise ValueError(f"part must be (rank, parts) with 0 <= rank < parts, got {part}")
         self.files = step_files(root)
         self.groups = row_groups(self.files)
         if not self.groups:
@@ -185,6 +191,7 @@ class ParquetSteps(IterableDataset):
         self.start_batch = 0
         self.rows = sum(g.rows for g in self.groups)
         self.episode_chunk = episode_chunk
+        self.part = part
         extra = (*extra_columns, *(EPISODE_COLUMNS if episode_chunk > 0 else ()))
         self.columns = (*STEP_COLUMNS, *extra)
 
@@ -231,7 +238,9 @@ class ParquetSteps(IterableDataset):
 
     def iter_rows(self, epoch: int, start_batch: int = 0, worker: int = 0,
                   workers: int = 1) -> Iterator[list[dict]]:
-        """The raw rows of batches ``start_batch + worker + k * workers`` of ``epoch``."""
+        """The raw rows of batches ``start_batch + worker + k * workers`` of ``epoch`` (with
+        ``part``, this process's share of each: possibly empty)."""
+        rank, parts = self.part
         for w_index, window in enumerate(self.plan(epoch)):
             end = window.first_batch + window.batches
             mine = [b for b in range(max(start_batch, window.first_batch), end)
@@ -241,8 +250,29 @@ class ParquetSteps(IterableDataset):
             table = self._read_window(window)
             batches = self._window_batches(table, np.random.default_rng([self.seed, epoch,
                                                                          w_index]))
+            if parts > 1:
+                run, prefix, nodes = self._share_keys(table)
             for b in mine:
-                yield table.take(pa.array(batches[b - window.first_batch])).to_pylist()
+                rows = batches[b - window.first_batch]
+                if parts > 1:
+                    bounds = share_bounds(run[rows], prefix[rows], nodes[rows], parts)
+                    rows = rows[bounds[rank]:bounds[rank + 1]]
+                yield table.take(pa.array(rows, type=pa.int64())).to_pylist()
+
+    def _share_keys(self, table: pa.Table) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per row of a window: its run (rows sharing a prefix: an episode's chunk, else the
+        row alone), and the work estimates of its goal and history and of its nodes."""
+        if self.episode_chunk > 0 and all(c in table.column_names for c in EPISODE_COLUMNS):
+            episode = pc.dictionary_encode(table.column("episode_id")).combine_chunks()
+            episode = episode.indices.to_numpy(zero_copy_only=False).astype(np.int64)
+            step = table.column("step").to_numpy(zero_copy_only=False).astype(np.int64)
+            run = episode * (int(step.max(initial=0)) // self.episode_chunk + 1) \
+                + step // self.episode_chunk
+        else:
+            run = np.arange(table.num_rows, dtype=np.int64)
+        nodes = pc.list_value_length(table.column("obs_nodes")).to_numpy(zero_copy_only=False)
+        nodes = nodes.astype(np.int64)
+        return run, self._length_estimate(table) - nodes, nodes
 
     def _window_batches(self, table: pa.Table, rng: np.random.Generator) -> list[np.ndarray]:
         """The window's rows shuffled and cut into batches, similar lengths batched together.
@@ -312,12 +342,16 @@ class ParquetSteps(IterableDataset):
         return estimate
 
     def iter_batches(self, epoch: int, start_batch: int = 0, worker: int = 0,
-                     workers: int = 1) -> Iterator[Batch]:
-        """Those batches encoded and padded."""
+                     workers: int = 1) -> Iterator[Batch | None]:
+        """Those batches encoded and padded; None for an empty share (``part``: a batch too
+        small to give every process work), which keeps every process on the same batch count."""
         vocab = self.featurizer.vocab
         features = self.featurizer.config
         pack = self.episode_chunk > 0
         for rows in self.iter_rows(epoch, start_batch, worker, workers):
+            if not rows:
+                yield None
+                continue
             encoded = self.featurizer.encode_all([row_to_step(r, features=features) for r in rows])
             yield collate(encoded, len(vocab.states), vocab.max_arity, pack=pack)
 
@@ -327,3 +361,41 @@ class ParquetSteps(IterableDataset):
         if info is not None:
             torch.set_num_threads(1)  # the trainer's process owns the cores' math libraries
         return self.iter_batches(self.epoch, self.start_batch, worker, workers)
+
+
+def share_bounds(run: np.ndarray, prefix: np.ndarray, nodes: np.ndarray, parts: int
+                 ) -> list[int]:
+    """Where to cut a batch's rows into ``parts`` contiguous shares of about equal work.
+
+    A share's work is its rows' nodes plus, per run (consecutive rows of one ``run``, which a
+    causal LM computes one prefix for), the longest prefix among its rows there. A cut inside a
+    run makes both sides compute that run's prefix, so it is chosen only where it balances the
+    shares better than every cut between runs. ``[0, c_1, ..., len(rows)]``; a share may be
+    empty.
+    """
+    run, prefix, nodes = run.tolist(), prefix.tolist(), nodes.tolist()
+    n = len(run)
+
+    def sweep(rows: range) -> list[int]:
+        """The work of the first k of ``rows``, for every k (a batch is a few dozen rows)."""
+        works, total, current, top = [0], 0, None, 0
+        for i in rows:
+            if run[i] != current:
+                current, top = run[i], prefix[i]
+                total += prefix[i]
+            elif prefix[i] > top:
+                total, top = total + prefix[i] - top, prefix[i]
+            total += nodes[i]
+            works.append(total)
+        return works
+
+    bounds = [0]
+    for r in range(1, parts):
+        a, later = bounds[-1], parts - r  # shares still to cut after this one
+        this = sweep(range(a, n))  # this[k]: rows a .. a+k-1
+        rest = sweep(range(n - 1, a - 1, -1))  # rest[k]: the last k rows
+        # The worse of this share's work and the mean of the shares after it.
+        cost = [max(this[k], rest[n - a - k] / later) for k in range(n - a + 1)]
+        bounds.append(a + cost.index(min(cost)))
+    bounds.append(n)
+    return bounds

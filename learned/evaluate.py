@@ -1,15 +1,18 @@
 """Roll a trained policy out in the household Gymnasium env and score it against the oracle.
 
 Episodes run in lock-step batches: up to ``parallel`` envs are live at once and every decision
-step is one batched forward pass, which is what makes evaluation fast on a CPU. An action the
+step is one batched forward pass, which is what makes evaluation fast on a CPU (and
+``workers`` processes run such batches side by side, ``learned/rollout_workers.py``). An action the
 world rejects (``info["action_valid"]`` false) is a failed step: it costs one of the 70 steps,
 changes nothing, and is not added to the history the policy reads (the history says what the
 agent *has done*). Decoding is greedy, except that the decision right after an infeasible step
 is sampled from the policy's distribution, redrawn (up to ``REDRAWS`` times) while it is an
 action the world already rejected since the last accepted one: the observation and history are
 unchanged by a failure, so a greedy policy would repeat the rejected action until the step
-limit, and a peaked distribution would mostly draw it again. Sampling uses one seeded generator
-per evaluation, so an evaluation is deterministic.
+limit, and a peaked distribution would mostly draw it again. Sampling uses one seeded stream
+per episode (``episode_rng``), so an evaluation is deterministic and its outcomes do not depend
+on which episodes share a batch or a process. A refused action changes nothing the policy reads,
+so the next decision reuses the step's encoding and runs only the heads again.
 
 Tasks: evaluation seed ``s``, episode ``e`` is task ``e`` of the split's stream with seed ``s``
 (``env.sampler.task(split, e, s)``), the very task ``symplan collect-expert household --split
@@ -26,11 +29,13 @@ from __future__ import annotations
 import json
 import time
 import zlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
+from torch.nn.utils.rnn import pad_sequence
 
 from learned.features import Featurizer, TextEncoder, collate, step_from_view
 from learned.heads import NO_OBJECT
@@ -49,7 +54,8 @@ from symplan.atomic import write_text_atomic
 from symplan.errors import InputError
 
 ACTION_LIMIT = 70
-REDRAWS = 8  # draws per decision that avoid the actions rejected in the same state
+REDRAWS = 8  # draws per decision that avoid the actions rejected in the same state (made
+# together, in one pass of the heads; the first one not rejected yet is taken)
 EnvFactory = Callable[[str], object]  # split -> a Gymnasium env
 Progress = Callable[[int, int], None]
 
@@ -74,15 +80,25 @@ def household_env_factory(limit: int = ACTION_LIMIT) -> EnvFactory:
     return make
 
 
-def household_oracle(env) -> Callable[[], int]:
-    """A deferred oracle-plan length for the episode ``env`` was just reset to."""
-    from symplan.world.expert import oracle_plan
+def household_oracle(env, contexts: dict | None = None) -> Callable[[], int]:
+    """A deferred oracle-plan length for the episode ``env`` was just reset to.
+
+    ``contexts``: planning contexts by layout, kept by the caller across episodes. A context
+    grounds its layout once (about 0.3 s here), which would otherwise be paid again for every
+    successful episode; ``symplan collect-expert`` keeps them the same way.
+    """
+    from symplan.world.expert import ExpertConfig, oracle_plan
 
     base = env.unwrapped
     world, state, goal = base.world, base.state, base.goal
 
     def length() -> int:
-        plan = oracle_plan(world, state, goal)
+        context = None
+        if contexts is not None:
+            if id(world) not in contexts:  # the world is kept too, so its id stays its own
+                contexts[id(world)] = (world, ExpertConfig().context(world))
+            context = contexts[id(world)][1]
+        plan = oracle_plan(world, state, goal, context=context)
         return len(plan.plan) if plan.solved else -1
 
     return length
@@ -120,6 +136,18 @@ def action_text(verb: str, objects: Sequence[str]) -> str:
     return "(" + " ".join([verb, *objects]) + ")"
 
 
+SAMPLING_STREAM = 3  # an episode's draws: default_rng([seed, crc32(split), episode, 3])
+
+
+def episode_rng(split: str, seed: int, episode: int) -> np.random.Generator:
+    """The random stream of one evaluation episode's sampled decisions.
+
+    Per episode, not per evaluation, so that what an episode draws depends on nothing but its
+    own decisions: the results are the same whichever episodes share a batch (``parallel``)
+    or a process (``workers``)."""
+    return np.random.default_rng([seed, zlib.crc32(split.encode()), episode, SAMPLING_STREAM])
+
+
 @dataclass
 class _Live:
     env: object
@@ -130,88 +158,138 @@ class _Live:
     info: dict
     oracle: Callable[[], int]
     task_key: str
+    rng: np.random.Generator
     history: list[PastAction] = field(default_factory=list)
     steps: int = 0
     failed: int = 0
     agent_position: Sequence[float] | None = None
     last_failed: bool = False
     rejected: set[str] = field(default_factory=set)  # rejected since the last accepted action
+    # What the policy computed for the current (goal, history, observation), kept while a
+    # refused action leaves all three unchanged: context [W], node outputs [n, W'], node ids.
+    context: torch.Tensor | None = None
+    nodes: torch.Tensor | None = None
+    node_ids: list[str] = field(default_factory=list)
+
+    @property
+    def key(self) -> tuple[int, int]:
+        return (self.seed, self.episode)
 
 
-def _chosen(decision, batch, vocab, row: int) -> tuple[int, list[str]]:
-    """Row ``row`` of ``decision``: the verb index and the ids of its objects."""
-    v = int(decision.verb[row])
-    picks = [int(j) for j in decision.objects[row][: vocab.verb_arity[v]] if int(j) != NO_OBJECT]
-    return v, [batch.node_ids[row][j] for j in picks]
+def _encode(policy: Policy, batch, prefixes, keys: list) -> tuple[torch.Tensor, torch.Tensor]:
+    """``Policy.act``'s encoding half: the context and node outputs of each row."""
+    if prefixes is not None:
+        return policy.encode_cached(batch, prefixes, keys)
+    return policy.encode(batch)
 
 
-def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episodes: int,
-            seeds: Sequence[int], limit: int = ACTION_LIMIT, parallel: int = 64,
-            progress: Progress | None = None, oracle_cache: OracleCache | None = None,
-            use_cache: bool = True) -> list[EpisodeOutcome]:
-    """Run ``episodes`` episodes per seed of ``split``; outcomes in (seed, episode) order.
+def _stacked(live: Sequence[_Live]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The rows' kept encodings as a padded batch: context, nodes, node mask."""
+    counts = torch.tensor([x.nodes.shape[0] for x in live])
+    nodes = pad_sequence([x.nodes for x in live], batch_first=True)
+    if nodes.shape[1] == 0:  # no row sees a node: keep one (masked) slot, as collate does
+        nodes = nodes.new_zeros((len(live), 1, nodes.shape[-1]))
+    mask = torch.arange(nodes.shape[1]) < counts.unsqueeze(1)
+    return torch.stack([x.context for x in live]), nodes, mask
 
-    ``use_cache``: let the policy reuse each episode's earlier work (``Policy.new_cache``; the
-    decisions are the same up to float rounding); False runs every step from scratch.
+
+def _draws(rows: Sequence[_Live], sample: Sequence[bool], slots: int) -> torch.Tensor:
+    """Uniforms for the sampled rows, each from its own episode's stream (zeros elsewhere)."""
+    out = np.zeros((len(rows), slots))
+    for i, (x, s) in enumerate(zip(rows, sample, strict=True)):
+        if s:
+            out[i] = x.rng.random(slots)
+    return torch.from_numpy(out)
+
+
+Tasks = Iterator[tuple[int, int]]  # (seed, episode) pairs still to run
+Emit = Callable[[EpisodeOutcome, str, int], None]  # (outcome, task key, oracle length)
+
+
+def _roll(policy: Policy, tokenizer, make_env: EnvFactory, split: str, tasks: Tasks,
+          limit: int, parallel: int, use_cache: bool, oracle_lengths: dict[str, int],
+          emit: Emit, reuse: bool = True) -> None:
+    """Run the episodes ``tasks`` yields, ``parallel`` at a time in lock step; ``emit`` each.
+
+    A step computes the policy's encoding only for the episodes whose state changed: after a
+    refused action the goal, history and observation are those of the step before (the world
+    did not move, the history records accepted actions only), so the kept encoding is reused
+    and only the heads run again. The decisions are those of recomputing (tested).
     """
     policy.eval()
     featurizer = Featurizer(TextEncoder(tokenizer), policy.vocab, policy.features)
-    vocab = policy.vocab
-    cache = oracle_cache or OracleCache()
-    todo = [(s, e) for s in seeds for e in range(episodes)]
-    todo.reverse()
-    n_total = len(todo)
-    generator = torch.Generator().manual_seed(zlib.crc32(split.encode()) + 7919 * len(seeds))
-    envs = [make_env(split) for _ in range(min(parallel, len(todo)))]
-    slot = {id(env): i for i, env in enumerate(envs)}
-    # A causal LID policy keeps each env's goal and history outputs between steps.
+    vocab, heads = policy.vocab, policy.heads
+    slots = 1 + vocab.max_arity
+    # A causal LID policy keeps each episode's goal and history outputs between steps.
     prefixes = policy.new_cache() if use_cache else None
-    done: list[EpisodeOutcome] = []
+    planning: dict = {}  # the oracle's planning context per layout
 
-    def start(env) -> _Live:
-        seed, episode = todo.pop()
+    def start(env) -> _Live | None:
+        seed_episode = next(tasks, None)
+        if seed_episode is None:
+            return None
+        seed, episode = seed_episode
         task = env.unwrapped.sampler.task(split, episode, seed)
         obs, info = env.reset(seed=seed, options={"task": task})
         given = info.get("oracle_plan_length")
-        oracle = (lambda: given) if given is not None else household_oracle(env)
+        oracle = (lambda: given) if given is not None else household_oracle(env, planning)
         return _Live(env, seed, episode, str(obs["goal"]), info["observation"], info, oracle,
-                     _task_key(task), agent_position=obs.get("agent_position"))
+                     _task_key(task), episode_rng(split, seed, episode),
+                     agent_position=obs.get("agent_position"))
 
     def finish(item: _Live) -> None:
         units = sum(p.count for p in parse_goal(item.goal))
         success = bool(item.info["success"])
         sat = units if success else int(round(float(item.info["goal_progress"]) * units))
-        oracle = cache.get(item.task_key, item.oracle) if success else -1
-        done.append(EpisodeOutcome(split, item.seed, item.episode, success, sat, units,
-                                   item.steps, oracle, item.failed))
-        if progress is not None:
-            progress(len(done), n_total)
+        oracle = -1
+        if success:
+            if item.task_key not in oracle_lengths:
+                oracle_lengths[item.task_key] = int(item.oracle())
+            oracle = oracle_lengths[item.task_key]
+        if prefixes is not None:
+            prefixes.clear(item.key)
+        emit(EpisodeOutcome(split, item.seed, item.episode, success, sat, units, item.steps,
+                            oracle, item.failed), item.task_key, oracle)
 
-    live = [start(env) for env in envs]
+    live = []
+    for _ in range(parallel):
+        item = start(make_env(split))
+        if item is None:
+            break
+        live.append(item)
     while live:
-        steps = featurizer.encode_all([step_from_view(
-            x.goal, x.view["nodes"], x.view["edges"], x.history, x.agent_position)
-            for x in live])
-        batch = collate(steps, len(vocab.states), vocab.max_arity)
-        resample = torch.tensor([x.last_failed for x in live])
-        with torch.no_grad():
-            if prefixes is not None:
-                decision = policy.act(batch, resample, generator, cache=prefixes,
-                                      keys=[slot[id(x.env)] for x in live])
-            else:
-                decision = policy.act(batch, resample, generator)
-        chosen = [_chosen(decision, batch, vocab, i) for i in range(len(live))]
-        for _ in range(REDRAWS):
-            again = [i for i, x in enumerate(live)
-                     if x.rejected and action_text(vocab.verbs[chosen[i][0]], chosen[i][1])
-                     in x.rejected]
-            if not again:
-                break
-            rows = collate([steps[i] for i in again], len(vocab.states), vocab.max_arity)
+        changed = [x for x in live if x.context is None]
+        if changed:
+            steps = featurizer.encode_all([step_from_view(
+                x.goal, x.view["nodes"], x.view["edges"], x.history, x.agent_position)
+                for x in changed])
+            batch = collate(steps, len(vocab.states), vocab.max_arity)
             with torch.no_grad():
-                redrawn = policy.act(rows, torch.ones(len(again), dtype=torch.bool), generator)
-            for r, i in enumerate(again):
-                chosen[i] = _chosen(redrawn, rows, vocab, r)
+                context, nodes = _encode(policy, batch, prefixes, [x.key for x in changed])
+            for r, x in enumerate(changed):  # copies: a view would keep the whole batch alive
+                x.context, x.node_ids = context[r].clone(), batch.node_ids[r]
+                x.nodes = nodes[r, :len(x.node_ids)].clone()
+        context, nodes, mask = _stacked(live)
+        sample = [x.last_failed for x in live]
+        with torch.no_grad():
+            decision = heads.decode(context, nodes, mask, torch.tensor(sample),
+                                    draws=_draws(live, sample, slots))
+        chosen = _actions(decision, vocab, [x.node_ids for x in live])
+        again = [i for i, x in enumerate(live)
+                 if x.rejected and action_text(vocab.verbs[chosen[i][0]], chosen[i][1])
+                 in x.rejected]
+        if again:  # all REDRAWS draws of each such row in one pass; the first new one wins
+            rows = [i for i in again for _ in range(REDRAWS)]
+            draws = np.concatenate([live[i].rng.random((REDRAWS, slots)) for i in again])
+            with torch.no_grad():
+                redrawn = heads.decode(context[rows], nodes[rows], mask[rows],
+                                       torch.ones(len(rows), dtype=torch.bool),
+                                       draws=torch.from_numpy(draws))
+            options = _actions(redrawn, vocab, [live[i].node_ids for i in rows])
+            for k, i in enumerate(again):
+                mine = options[k * REDRAWS:(k + 1) * REDRAWS]
+                chosen[i] = next((a for a in mine if action_text(vocab.verbs[a[0]], a[1])
+                                  not in live[i].rejected), mine[-1])
         still: list[_Live] = []
         for item, (v, ids) in zip(live, chosen, strict=True):
             text = action_text(vocab.verbs[v], ids)
@@ -226,13 +304,70 @@ def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episode
             else:
                 item.rejected.clear()
                 item.history.append(PastAction(vocab.verbs[v], tuple(class_of(x) for x in ids)))
+                item.context = item.nodes = None  # the state moved: encode it afresh
+            if not reuse:
+                item.context = item.nodes = None
             if terminated or truncated or item.steps >= limit:
                 finish(item)
-                if todo:
-                    still.append(start(item.env))
-            else:
+                item = start(item.env)
+            if item is not None:
                 still.append(item)
         live = still
+
+
+def _actions(decision, vocab, node_ids: Sequence[Sequence[str]]) -> list[tuple[int, list[str]]]:
+    """Each row's decision: the verb index and the ids of its objects."""
+    actions = []
+    for v, objects, ids in zip(decision.verb.tolist(), decision.objects.tolist(), node_ids,
+                               strict=True):
+        actions.append((v, [ids[j] for j in objects[: vocab.verb_arity[v]] if j != NO_OBJECT]))
+    return actions
+
+
+def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episodes: int,
+            seeds: Sequence[int], limit: int = ACTION_LIMIT, parallel: int = 64,
+            progress: Progress | None = None, oracle_cache: OracleCache | None = None,
+            use_cache: bool = True, workers: int = 1, reuse: bool = True
+            ) -> list[EpisodeOutcome]:
+    """Run ``episodes`` episodes per seed of ``split``; outcomes in (seed, episode) order.
+
+    ``use_cache``: let the policy reuse each episode's earlier work (``Policy.new_cache``; the
+    decisions are the same up to float rounding); False runs every step from scratch.
+    ``reuse``: keep an episode's encoding across a refused action (False encodes every step
+    afresh; the decisions are the same, tested).
+    ``workers``: processes rolling out disjoint episodes, one torch thread each (forked, so
+    the policy and env factory are inherited, not pickled; Linux/macOS). Every episode draws
+    from its own stream (``episode_rng``), so the outcomes do not depend on ``workers`` or
+    ``parallel``.
+    """
+    cache = oracle_cache or OracleCache()
+    todo = [(s, e) for s in seeds for e in range(episodes)]
+    done: list[EpisodeOutcome] = []
+
+    def emit(outcome: EpisodeOutcome, key: str, length: int) -> None:
+        if outcome.success:
+            cache.lengths.setdefault(key, length)
+        done.append(outcome)
+        if progress is not None:
+            progress(len(done), len(todo))
+
+    workers = max(1, min(workers, len(todo)))
+    if workers == 1:
+        _roll(policy, tokenizer, make_env, split, iter(todo), limit, parallel, use_cache,
+              cache.lengths, emit, reuse)
+    else:
+        from learned.rollout_workers import run_workers
+
+        share = min(parallel, -(-len(todo) // workers))
+        prepare = getattr(make_env(split).unwrapped.sampler, "prepare", None)
+        if prepare is not None:
+            prepare(split)  # load the layouts once, before the workers fork
+
+        def work(tasks: Tasks, send: Emit) -> None:
+            _roll(policy, tokenizer, make_env, split, tasks, limit, share, use_cache,
+                  dict(cache.lengths), send, reuse)
+
+        run_workers(work, todo, workers, emit)
     done.sort(key=lambda o: (o.seed, o.episode))
     return done
 
@@ -259,7 +394,8 @@ def policy_dir(run: str | Path) -> Path:
 def evaluate_run(run: str | Path, split: str, episodes: int, seeds: int,
                  make_env: EnvFactory | None = None, limit: int = ACTION_LIMIT,
                  parallel: int = 64, progress: Progress | None = None,
-                 oracle_cache: str | Path | None = None, use_cache: bool = True) -> EvalResult:
+                 oracle_cache: str | Path | None = None, use_cache: bool = True,
+                 workers: int = 1) -> EvalResult:
     """Evaluate RUN's policy on one split and write ``RUN/eval/<split>/`` and the summary files.
 
     Writes ``episodes.jsonl`` and ``summary.json`` for the split, then regenerates
@@ -271,6 +407,8 @@ def evaluate_run(run: str | Path, split: str, episodes: int, seeds: int,
                          "--split")
     if episodes < 1 or seeds < 1:
         raise InputError("--episodes and --seeds must be positive")
+    if workers < 1 or parallel < 1:
+        raise InputError("--workers and --parallel must be positive")
     run = Path(run)
     policy, tokenizer = load_policy(policy_dir(run))
     factory = make_env or household_env_factory(limit)
@@ -279,7 +417,8 @@ def evaluate_run(run: str | Path, split: str, episodes: int, seeds: int,
     started = time.perf_counter()
     try:
         outcomes = rollout(policy, tokenizer, factory, split, episodes, list(range(seeds)),
-                           limit, parallel, progress, cache, use_cache=use_cache)
+                           limit, parallel, progress, cache, use_cache=use_cache,
+                           workers=workers)
     finally:
         cache.save()
     rate = len(outcomes) / max(1e-9, time.perf_counter() - started)

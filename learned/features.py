@@ -12,6 +12,7 @@ without a gather.
 
 from __future__ import annotations
 
+import itertools
 import json
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -273,7 +274,9 @@ class Featurizer:
             if step.agent_position is not None:
                 positions[:, 3:6] = centers - np.asarray(step.agent_position, dtype=np.float32)
             positions[:, 6:9] = np.asarray([n.size for n in nodes], dtype=np.float32)
-            np.nan_to_num(positions, copy=False, posinf=0.0, neginf=0.0)
+            finite = np.isfinite(positions)
+            if not finite.all():  # what np.nan_to_num(posinf=0, neginf=0) does, 20x cheaper
+                positions[~finite] = 0.0
         node_ids = [n.id for n in nodes]
         encoded = EncodedStep(goal_ids, history_ids, name_ids, states, positions, node_ids)
         if step.action_verb is not None:
@@ -329,6 +332,27 @@ def _pad_1d(rows: Sequence[Sequence[int]], pad: int = 0) -> tuple[np.ndarray, np
     return ids, mask
 
 
+def _fill_names(steps: Sequence[EncodedStep], name_ids: np.ndarray, name_mask: np.ndarray
+                ) -> None:
+    """``name_ids[i, j, :len(ids)] = ids`` for node ``j``'s name tokens in step ``i`` (and the
+    mask), as one scatter over every token of the batch instead of one per node."""
+    counts = [len(s.name_ids) for s in steps]
+    names = [ids for s in steps for ids in s.name_ids]
+    lengths = np.fromiter(map(len, names), dtype=np.int64, count=len(names))
+    total = int(lengths.sum())
+    if not total:
+        return
+    starts = np.cumsum(counts) - counts
+    node_row = np.repeat(np.arange(len(steps)), counts)
+    node_col = np.arange(len(names)) - np.repeat(starts, counts)
+    token_node = np.repeat(np.arange(len(names)), lengths)
+    token_pos = np.arange(total) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+    flat = np.fromiter(itertools.chain.from_iterable(names), dtype=np.int64, count=total)
+    rows, cols = node_row[token_node], node_col[token_node]
+    name_ids[rows, cols, token_pos] = flat
+    name_mask[rows, cols, token_pos] = True
+
+
 def collate(steps: Sequence[EncodedStep], n_states: int, max_arity: int,
             pack: bool = False) -> Batch:
     """Pad a list of encoded steps; every batch has at least one node slot.
@@ -348,11 +372,9 @@ def collate(steps: Sequence[EncodedStep], n_states: int, max_arity: int,
     node_mask = np.zeros((b, n), dtype=bool)
     verb = np.full((b,), IGNORE, dtype=np.int64)
     objects = np.full((b, max(1, max_arity)), IGNORE, dtype=np.int64)
+    _fill_names(steps, name_ids, name_mask)
     for i, s in enumerate(steps):
         k = len(s.node_ids)
-        for j, ids in enumerate(s.name_ids):
-            name_ids[i, j, : len(ids)] = ids
-            name_mask[i, j, : len(ids)] = True
         if k:
             states[i, :k] = s.states
             positions[i, :k] = s.positions

@@ -13,11 +13,18 @@ Resuming is exact: the checkpoint restores the weights, the optimiser moments, t
 torch RNG (dropout) and the data position, and the data order does not depend on where a run
 was cut (``learned/data.py``), so an interrupted-and-resumed run ends with the same weights as an
 uninterrupted one.
+
+With ``procs`` > 1 the run is data-parallel (``learned/parallel.py``): every process takes a share
+of each batch, normalises its loss by the whole batch's label counts and adds its gradient to the
+others', so the update is the one-process update up to the order of float additions. Dropout draws
+differ (one stream per process), so a run is reproducible for a given ``procs``, not across them;
+a resume must keep it.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import math
@@ -32,7 +39,8 @@ from torch.utils.data import DataLoader
 from learned.backbones import load_tokenizer, parse_backbone
 from learned.data import ParquetSteps, scan_vocab
 from learned.features import IGNORE, Batch, FeatureConfig, Featurizer, TextEncoder
-from learned.heads import action_loss
+from learned.heads import ActionLogits, action_loss
+from learned.parallel import RNG_BYTES, ShardGroup, TrainingProcesses, rank_seed
 from learned.policy import Policy, load_policy, save_policy
 from learned.variants import build_policy, get_variant, variant_features
 from symplan.atomic import write_bytes_atomic
@@ -71,6 +79,9 @@ class TrainConfig:
     # the numbers are those of the per-step forward). Best with ``history_mode="blocks"`` and
     # the run as long as its block (history_window // 2). 0: shuffled steps.
     episode_chunk: int = 0
+    # Training processes, one torch thread each, each computing a share of every batch
+    # (``learned/parallel.py``). 1: one process, the caller's thread settings.
+    procs: int = 1
     tensorboard: bool = True
     features: FeatureConfig = field(default_factory=FeatureConfig)
     policy_settings: dict = field(default_factory=dict)
@@ -96,6 +107,9 @@ class TrainResult:
     samples_per_s: float
     target_missing: int = 0
     steps_run: int = 0  # optimiser steps taken by this call (0: the run was already complete)
+    samples_run: int = 0  # training samples in those steps
+    loop_s: float = 0.0  # wall seconds of those steps (data, forward, backward, update, logs)
+    cpu_s: float = 0.0  # CPU seconds of every training process over those steps
 
 
 Progress = Callable[[int, int, dict], None]
@@ -113,14 +127,21 @@ def batch_accuracy(policy: Policy, batch: Batch) -> tuple[dict[str, torch.Tensor
     """Loss parts plus teacher-forced verb and first-object accuracy."""
     logits = policy(batch)
     loss, parts = action_loss(logits, batch.verb, batch.objects)
-    with torch.no_grad():
-        v = batch.verb != IGNORE
-        verb_acc = (logits.verb.argmax(-1)[v] == batch.verb[v]).float().mean()
-        o = batch.objects[:, 0] != IGNORE
-        obj_acc = (logits.objects[0].argmax(-1)[o] == batch.objects[o, 0]).float().mean() \
-            if o.any() else torch.tensor(float("nan"))
-    return {"loss": loss}, {**{k: float(x) for k, x in parts.items()},
-                            "verb_acc": float(verb_acc), "object_acc": float(obj_acc)}
+    verb_hits, object_hits = _hits(logits, batch)
+    object_labels = int((batch.objects[:, 0] != IGNORE).sum())
+    return {"loss": loss}, {
+        **{k: float(x) for k, x in parts.items()},
+        "verb_acc": verb_hits / max(1, int((batch.verb != IGNORE).sum())),
+        "object_acc": object_hits / object_labels if object_labels else float("nan")}
+
+
+@torch.no_grad()
+def _hits(logits: ActionLogits, batch: Batch) -> tuple[int, int]:
+    """Teacher-forced hits: verbs, and first objects where the expert named one."""
+    v = batch.verb != IGNORE
+    o = batch.objects[:, 0] != IGNORE
+    return (int((logits.verb.argmax(-1)[v] == batch.verb[v]).sum()),
+            int((logits.objects[0].argmax(-1)[o] == batch.objects[o, 0]).sum()))
 
 
 @dataclass
@@ -255,24 +276,57 @@ def train(config: TrainConfig, resume: bool = False, progress: Progress | None =
     """Train (or continue) the run ``config.out``; returns when done or when asked to stop.
 
     ``should_stop`` is polled between optimiser steps; when it returns True a checkpoint is
-    written and the function returns with status "interrupted".
+    written and the function returns with status "interrupted". With ``config.procs`` > 1 the
+    other processes are started here and gone when it returns (or raises); this process is
+    rank 0, the only one that writes, and runs one torch thread meanwhile.
     """
     if config.max_steps < 1 or config.batch_size < 1:
         raise InputError("max_steps and batch_size must be positive")
     if config.episode_chunk < 0:
         raise InputError("episode_chunk must be 0 (shuffled steps) or positive", "--episode-chunk")
+    if config.procs < 1:
+        raise InputError("procs must be at least 1", "--procs")
     torch.use_deterministic_algorithms(True, warn_only=True)
     policy, tokenizer, resumed = prepare_run(config, resume)
-    run = Path(config.out)
-    variant = get_variant(config.policy)
-    lr = config.lr if config.lr is not None else variant.default_lr
+    if config.procs == 1:
+        return _train_rank(config, policy, tokenizer, resumed, None, progress, should_stop)
+    params = list(policy.parameters())
+    capacity = max(sum(p.numel() for p in params) + len(params) + _stats_size(policy),
+                   config.procs * RNG_BYTES)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # one thread per process: the same arithmetic on every rank
+    try:
+        follow = functools.partial(_train_rank, config, policy, tokenizer, resumed)
+        with TrainingProcesses(config.procs, capacity, follow) as group:
+            return _train_rank(config, policy, tokenizer, resumed, group, progress, should_stop)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _optimizer(config: TrainConfig, policy: Policy) -> torch.optim.AdamW:
+    lr = config.lr if config.lr is not None else get_variant(config.policy).default_lr
     decay = [p for n, p in policy.named_parameters() if p.ndim >= 2 and "embedding" not in n
              and "wte" not in n and "wpe" not in n]
     no_decay = [p for n, p in policy.named_parameters() if not (p.ndim >= 2 and "embedding"
                 not in n and "wte" not in n and "wpe" not in n)]
-    optimizer = torch.optim.AdamW([{"params": decay, "weight_decay": config.weight_decay},
-                                   {"params": no_decay, "weight_decay": 0.0}], lr=lr,
-                                  foreach=True)  # the same update, a quarter faster on a CPU
+    # foreach: the same update as the per-tensor loop, a quarter faster on a CPU. Data-parallel
+    # runs, where every process repeats the update on a share of the samples, take the fused
+    # kernel, 2.7x faster again (the same update up to float rounding; one process keeps
+    # foreach, so its runs stay what they were).
+    kernel = {"fused": True} if config.procs > 1 else {"foreach": True}
+    return torch.optim.AdamW([{"params": decay, "weight_decay": config.weight_decay},
+                              {"params": no_decay, "weight_decay": 0.0}], lr=lr, **kernel)
+
+
+def _train_rank(config: TrainConfig, policy: Policy, tokenizer, resumed: bool,
+                group: ShardGroup | None, progress: Progress | None = None,
+                should_stop: Callable[[], bool] | None = None) -> TrainResult:
+    """The training loop of one process: the only one (``group`` None) or a rank of
+    ``config.procs``. Every rank takes the same steps on its share of each batch and takes
+    part in each checkpoint; only rank 0 logs, validates and writes."""
+    run = Path(config.out)
+    lead = group is None or group.rank == 0
+    optimizer = _optimizer(config, policy)
     schedule = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: lr_factor(s, config.warmup_steps, config.max_steps))
 
@@ -284,63 +338,90 @@ def train(config: TrainConfig, resume: bool = False, progress: Progress | None =
         policy.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         schedule.load_state_dict(state["schedule"])
-        torch.set_rng_state(state["rng"])
+        torch.set_rng_state(state["rng"] if lead else state["rank_rngs"][group.rank - 1])
         step, epoch, batch_in_epoch = state["step"], state["epoch"], state["batch_in_epoch"]
         window = state["log_window"]
     else:
         # Training's RNG stream starts here, the same way in a fresh run and in one resumed
         # before its first checkpoint (whose weights come from setup/).
-        torch.manual_seed(config.seed)
+        torch.manual_seed(rank_seed(config.seed, group.rank) if group else config.seed)
 
     first_step = step
+    part = (group.rank, group.procs) if group else (0, 1)
     featurizer = Featurizer(TextEncoder(tokenizer), policy.vocab, policy.features)
     dataset = ParquetSteps(config.data, featurizer, config.batch_size, config.seed,
-                           config.window_rows, episode_chunk=config.episode_chunk)
+                           config.window_rows, episode_chunk=config.episode_chunk, part=part)
     val_set = None
-    if config.val_data:
+    if config.val_data and lead:
         val_set = ParquetSteps(config.val_data, featurizer, config.batch_size, config.seed,
                                config.window_rows, episode_chunk=config.episode_chunk)
-    log = RunLog(run, step if resumed else None, config.tensorboard)
+    log = RunLog(run, step if resumed else None, config.tensorboard) if lead else None
 
     def checkpoint() -> None:
+        rank_rngs = None
+        if group is not None:  # every rank's dropout stream, for an exact resume
+            states = group.gather(torch.get_rng_state().float())
+            rank_rngs = [states[r].to(torch.uint8) for r in range(1, group.procs)]
+        if not lead:
+            return
         buf = io.BytesIO()
-        torch.save({"model": policy.state_dict(), "optimizer": optimizer.state_dict(),
-                    "schedule": schedule.state_dict(), "rng": torch.get_rng_state(),
-                    "step": step, "epoch": epoch, "batch_in_epoch": batch_in_epoch,
-                    "log_window": window}, buf)
+        state = {"model": policy.state_dict(), "optimizer": optimizer.state_dict(),
+                 "schedule": schedule.state_dict(), "rng": torch.get_rng_state(),
+                 "step": step, "epoch": epoch, "batch_in_epoch": batch_in_epoch,
+                 "log_window": window}
+        if rank_rngs is not None:
+            state["rank_rngs"] = rank_rngs
+        torch.save(state, buf)
         write_bytes_atomic(checkpoint_path, buf.getvalue())
 
     status, last_loss, rate = "finished", float("nan"), 0.0
     started = window_start = time.perf_counter()
-    window_samples = 0
+    cpu_start = time.process_time()
+    cpu = window_cpu = 0.0  # CPU seconds of every process since the loop started
+    window_samples = samples_run = 0
     missing = 0
+    params = list(policy.parameters())
     policy.train()
     try:
         while step < config.max_steps:
             dataset.set_position(epoch, batch_in_epoch)
             for batch in _loader(dataset, config.workers, config.seed):
-                loss, parts = batch_accuracy(policy, batch)
-                optimizer.zero_grad(set_to_none=True)
-                loss["loss"].backward()
+                stopping = False
+                if group is None:
+                    loss, parts = batch_accuracy(policy, batch)
+                    optimizer.zero_grad(set_to_none=True)
+                    loss["loss"].backward()
+                    samples, batch_missing = batch.size, batch.target_missing
+                    cpu = time.process_time() - cpu_start
+                else:
+                    ask = lead and should_stop is not None and should_stop()
+                    optimizer.zero_grad(set_to_none=True)
+                    parts, samples, batch_missing, stopping, cpu = _shared_step(
+                        policy, params, batch, group, ask, time.process_time() - cpu_start)
                 if config.grad_clip > 0:
                     torch.nn.utils.clip_grad_norm_(policy.parameters(), config.grad_clip)
                 optimizer.step()
                 schedule.step()
                 step += 1
                 batch_in_epoch += 1
-                window_samples += batch.size
-                missing += batch.target_missing
+                window_samples += samples
+                samples_run += samples
+                missing += batch_missing
                 window.add(parts)
                 if step % config.log_every == 0 or step == config.max_steps:
                     now = time.perf_counter()
                     rate = window_samples / max(1e-9, now - window_start)
-                    window_start, window_samples = now, 0
                     row = {"step": step, "epoch": epoch, "split": "train", **window.mean(),
                            "lr": schedule.get_last_lr()[0], "samples_per_s": rate,
-                           "elapsed_s": now - started}
+                           "elapsed_s": now - started,
+                           # not in log.csv: for benchmarks reading the progress rows
+                           "samples": window_samples, "window_s": now - window_start,
+                           "cpu_s": cpu - window_cpu}
+                    window_start, window_samples, window_cpu = now, 0, cpu
                     window = LogWindow()
                     last_loss = row.get("loss", float("nan"))
-                    log.add(row)
+                    if log is not None:
+                        log.add(row)
                     if progress is not None:
                         progress(step, config.max_steps, row)
                 if val_set is not None and (step % config.val_every == 0
@@ -351,7 +432,9 @@ def train(config: TrainConfig, resume: bool = False, progress: Progress | None =
                     checkpoint()
                 if step >= config.max_steps:
                     break
-                if should_stop is not None and should_stop():
+                if group is None:
+                    stopping = should_stop is not None and should_stop()
+                if stopping:
                     checkpoint()
                     status = "interrupted"
                     break
@@ -360,12 +443,90 @@ def train(config: TrainConfig, resume: bool = False, progress: Progress | None =
                 continue
             break
     finally:
-        log.close()
-    if status == "finished":
+        if log is not None:
+            log.close()
+    loop_s = time.perf_counter() - started
+    if status == "finished" and lead:
         save_policy(policy, run / "policy", tokenizer,
                     {"variant": config.policy, "step": step, "seed": config.seed,
                      "backbone": config.backbone})
-    return TrainResult(run, step, status, last_loss, rate, missing, step - first_step)
+    return TrainResult(run, step, status, last_loss, rate, missing, step - first_step,
+                       samples_run, loop_s, cpu)
+
+
+# -- one data-parallel step ---------------------------------------------------------------------
+# After the gradients, the shared sum carries: per object slot its loss sum, then the verb loss
+# sum, verb and object hits, rank 0's stop request and each rank's CPU seconds.
+def _slots(policy: Policy) -> int:
+    return max(1, policy.vocab.max_arity)
+
+
+def _stats_size(policy: Policy) -> int:
+    return _slots(policy) + 5
+
+
+def _label_counts(batch: Batch | None, slots: int) -> torch.Tensor:
+    """``[samples, verb labels, labels of each object slot (as the loss counts them: earlier
+    slots known), first-object labels (as the accuracy counts them), steps missing a target]``."""
+    counts = torch.zeros(slots + 4)
+    if batch is None:
+        return counts
+    counts[0] = batch.size
+    counts[1] = (batch.verb != IGNORE).sum()
+    known = torch.ones_like(batch.verb, dtype=torch.bool)
+    for k in range(slots):
+        labelled = known & (batch.objects[:, k] != IGNORE)
+        counts[2 + k] = labelled.sum()
+        known = labelled
+    counts[2 + slots] = (batch.objects[:, 0] != IGNORE).sum()
+    counts[3 + slots] = batch.target_missing
+    return counts
+
+
+def _shared_step(policy: Policy, params: list[torch.Tensor], batch: Batch | None,
+                 group: ShardGroup, stop: bool, cpu: float
+                 ) -> tuple[dict, int, int, bool, float]:
+    """Forward and backward on this rank's share (``batch``; None: an empty share), then every
+    rank's gradients summed into ``p.grad``. Returns the whole batch's loss parts, samples,
+    steps missing a target, rank 0's stop request and the CPU seconds of all ranks."""
+    slots = _slots(policy)
+    counts = group.sum(_label_counts(batch, slots))
+    verb_labels, slot_labels = counts[1], counts[2:2 + slots]
+    stats = torch.zeros(_stats_size(policy))
+    if batch is not None:
+        # Each loss term over the whole batch's label count: the ranks' terms add up to it.
+        logits = policy(batch)
+        loss, share = action_loss(logits, batch.verb, batch.objects, counts[1:2 + slots])
+        loss.backward()
+        stats[0] = share["verb_loss"]
+        for k in range(slots):
+            stats[1 + k] = share.get(f"object{k + 1}_loss", 0.0)
+        stats[slots + 1], stats[slots + 2] = _hits(logits, batch)
+    stats[slots + 3] = float(stop)
+    stats[slots + 4] = cpu
+    grads = [p.grad.reshape(-1) if p.grad is not None else p.new_zeros(p.numel())
+             for p in params]
+    has_grad = torch.tensor([p.grad is not None for p in params], dtype=torch.float32)
+    total = group.sum(torch.cat([*grads, has_grad, stats]))
+    at = 0
+    flags = total[-len(params) - len(stats):-len(stats)]
+    for p, flag in zip(params, flags.tolist(), strict=True):
+        # A parameter no rank reached keeps no gradient, as in one process (AdamW skips it).
+        p.grad = total[at:at + p.numel()].view_as(p) if flag > 0 else None
+        at += p.numel()
+    stats = total[-len(stats):].tolist()
+    parts = {"verb_loss": stats[0]}
+    loss = parts["verb_loss"]
+    for k in range(slots):
+        if slot_labels[k] > 0:
+            parts[f"object{k + 1}_loss"] = stats[1 + k]
+            loss += parts[f"object{k + 1}_loss"]
+    parts["loss"] = loss
+    parts["verb_acc"] = stats[slots + 1] / max(1.0, float(verb_labels))
+    object_labels = float(counts[2 + slots])
+    parts["object_acc"] = stats[slots + 2] / object_labels if object_labels else float("nan")
+    return (parts, int(counts[0]), int(counts[3 + slots]), stats[slots + 3] > 0,
+            stats[slots + 4])
 
 
 def load_train_config(run: str | Path) -> TrainConfig:

@@ -11,9 +11,10 @@ EXIT_CODES_HELP = """exit codes:
   0   evaluated; results in RUN/eval/ (results.md, results.json, splits.png, learning_curve.png)
   31  no trained policy in RUN, or a bad saved policy (the message names the file)
   36  usage error, or the learned extra is not installed
+  130 interrupted (Ctrl-C): the workers are stopped and the split's files are not written
 
 example:
-  symplan evaluate runs/s0 --split zero-shot --episodes 100 --seeds 5
+  symplan evaluate runs/s0 --split zero-shot --episodes 100 --seeds 5 --workers 2
 """
 SPLITS = ("normal", "abnormal-init", "zero-shot", "abnormal-zero-shot")
 
@@ -34,8 +35,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--episodes", type=int, default=100, help="episodes per seed (default 100)")
     p.add_argument("--seeds", type=int, default=5, help="evaluation seeds (default 5)")
     p.add_argument("--limit", type=int, default=70, help="action limit per episode (default 70)")
-    p.add_argument("--parallel", type=int, default=64, help="episodes stepped together")
-    p.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    p.add_argument("--parallel", type=int, default=64,
+                   help="episodes stepped together, per worker (default 64)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch intra-op threads (with --workers 1)")
+    p.add_argument("--workers", type=int, default=1,
+                   help="processes rolling out disjoint episodes, one torch thread each "
+                   "(default 1; the results do not depend on it)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
@@ -43,6 +49,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     splits = SPLITS if args.split == "all" else tuple(s.strip() for s in args.split.split(","))
+    for option in ("workers", "parallel"):
+        if getattr(args, option) < 1:
+            raise UsageError(f"--{option} must be at least 1, got {getattr(args, option)}",
+                             f"--{option}")
     unknown = [s for s in splits if s not in SPLITS]
     if unknown:
         raise UsageError(f"unknown split {unknown[0]!r}; expected one of {', '.join(SPLITS)} "
@@ -65,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
 
         try:
             result = evaluate_run(args.run_dir, split, args.episodes, args.seeds, limit=args.limit,
-                                  parallel=args.parallel, progress=progress)
+                                  parallel=args.parallel, progress=progress,
+                                  workers=args.workers)
         finally:
             bar.close()
     assert result is not None

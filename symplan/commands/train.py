@@ -58,7 +58,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="batch runs of N consecutive steps of an episode (0: shuffled steps); "
                    "a GPT-2 backbone then computes each run's goal and history once")
     p.add_argument("--max-nodes", type=int, default=None, help="observation nodes kept (64)")
-    p.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch intra-op threads of a one-process run (with --procs > 1 every "
+                   "process runs one)")
+    p.add_argument("--procs", type=int, default=1,
+                   help="data-parallel training processes, each computing a share of every "
+                   "batch (default 1); the update is the one-process update up to float "
+                   "rounding, dropout draws differ, so a --resume must keep the number")
     p.add_argument("--no-tensorboard", action="store_true", help="CSV log only")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -94,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed, batch_size=args.batch_size, lr=args.lr, weight_decay=args.weight_decay,
         warmup_steps=args.warmup, max_steps=args.steps, checkpoint_every=args.checkpoint_every,
         log_every=args.log_every, val_data=args.val_data, val_every=args.val_every,
-        workers=args.workers, episode_chunk=args.episode_chunk,
+        workers=args.workers, episode_chunk=args.episode_chunk, procs=args.procs,
         tensorboard=not args.no_tensorboard, features=features)
 
     stop = {"requested": False}

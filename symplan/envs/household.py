@@ -117,6 +117,14 @@ def encode_observation(obs: Observation, goal_text: str, cache: NodeCache | None
     }
 
 
+def _copied(obs: dict[str, Any]) -> dict[str, Any]:
+    """A copy of an ``encode_observation`` result that shares no mutable array with it."""
+    graph = obs["graph"]
+    return {**obs, "graph": spaces.GraphInstance(graph.nodes.copy(), graph.edges.copy(),
+                                                 graph.edge_links.copy()),
+            "agent_position": obs["agent_position"].copy()}
+
+
 def observation_dict(obs: Observation) -> dict[str, Any]:
     """The same dict as ``Observation.to_dict()``, built field by field: ``dataclasses.asdict``
     deep-copies every value and would cost more than the whole step. Every call returns new
@@ -165,6 +173,10 @@ class HouseholdEnv(gym.Env):
         self.progress = 0.0
         # Node feature rows, reused across steps and episodes.
         self._node_cache: NodeCache = {}
+        # The current observation in Gymnasium form and whether the goal holds, kept for the
+        # steps that change nothing; callers get copies (they may change what they get).
+        self._obs: dict[str, Any] = {}
+        self._success = False
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict | None = None
@@ -179,9 +191,9 @@ class HouseholdEnv(gym.Env):
         self.steps = 0
         self.progress = self.world.goal_progress(self.state, self.goal)
         self.observation = self.world.observe(self.state)
-        success = self.world.is_goal(self.state, self.goal)
-        return (encode_observation(self.observation, self.goal_text, self._node_cache),
-                self._info(success, True, "", ""))
+        self._success = success = self.world.is_goal(self.state, self.goal)
+        self._obs = encode_observation(self.observation, self.goal_text, self._node_cache)
+        return _copied(self._obs), self._info(success, True, "", "")
 
     def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
         if self.state is None:
@@ -196,16 +208,21 @@ class HouseholdEnv(gym.Env):
             valid, reason = False, err.reason
         self.steps += 1
         before = self.progress
-        counts = self.world.goal_counts(self.state, self.goal)
-        units = self.goal.units
-        self.progress = sum(counts) / units if units else 1.0
-        success = all(n == p.count for n, p in zip(counts, self.goal.predicates, strict=True))
-        self.observation = self.world.observe(self.state)
+        if valid:
+            counts = self.world.goal_counts(self.state, self.goal)
+            units = self.goal.units
+            self.progress = sum(counts) / units if units else 1.0
+            self._success = all(n == p.count
+                                for n, p in zip(counts, self.goal.predicates, strict=True))
+            self.observation = self.world.observe(self.state)
+            self._obs = encode_observation(self.observation, self.goal_text, self._node_cache)
+        # else: a refused action left the state as it was, and with it the goal's progress and
+        # the observation (states are values): nothing to recompute.
+        success = self._success
         terminated = success
         truncated = not success and self.steps >= self.max_steps
         info = self._info(success, valid, reason, executed)
-        obs = encode_observation(self.observation, self.goal_text, self._node_cache)
-        return (obs, self.progress - before, terminated, truncated, info)
+        return (_copied(self._obs), self.progress - before, terminated, truncated, info)
 
     def render(self) -> str | None:
         if self.render_mode != "ansi" or self.observation is None:

@@ -10,16 +10,24 @@ from __future__ import annotations
 
 from symplan.world.goals import Goal, GoalPredicate
 from symplan.world.simulator import GroundAction, HouseholdWorld, InfeasibleAction
-from symplan.world.state import WorldState
+from symplan.world.state import HANDS, WorldState
+
+
+class _TooLong(Exception):
+    """The plan has grown past the length the caller asked about."""
 
 
 class _Script:
-    def __init__(self, world: HouseholdWorld, state: WorldState) -> None:
+    def __init__(self, world: HouseholdWorld, state: WorldState,
+                 budget: int | None = None) -> None:
         self.world = world
         self.state = state
         self.plan: list[GroundAction] = []
+        self.budget = budget  # the most actions wanted; one more raises _TooLong
 
     def do(self, action: tuple[str, ...]) -> None:
+        if self.budget is not None and len(self.plan) >= self.budget:
+            raise _TooLong
         full = self.world.complete(self.state, action)
         self.state = self.world.apply(self.state, full)
         self.plan.append(full)
@@ -64,12 +72,91 @@ class _Script:
         self.deliver(item, here[0].id, "on")
 
 
+class _Light:
+    """The few facts the script reads (the agent's place, item holders, hands, closed and
+    switched-on furniture), updated in place instead of through a new ``WorldState`` per
+    action; it answers the script's questions the way a ``WorldState`` does."""
+
+    def __init__(self, state: WorldState) -> None:
+        place, where, _, held = state._index
+        self.place = place
+        self.where = dict(where)
+        self.hands = dict(held)  # hand -> item
+        self.facts = {f for f in state.facts if f[0] in ("closed", "switched-on")}
+
+    def agent_place(self) -> str:
+        return self.place
+
+    def holder_of(self, item: str) -> str | None:
+        return self.where.get(item)
+
+    def free_hands(self) -> list[str]:
+        return [h for h in HANDS if h not in self.hands]
+
+    def held(self) -> dict[str, str]:
+        return dict(self.hands)
+
+
+class _Sketch(_Script):
+    """The script's moves on a ``_Light`` state, without the simulator: the same actions (the
+    script only takes actions whose effects it knows), unvalidated, about 15x cheaper each.
+    Used to recognise plans that are too long; one that fits is replayed for real."""
+
+    def __init__(self, world: HouseholdWorld, state: WorldState,
+                 budget: int | None = None) -> None:
+        super().__init__(world, state, budget)
+        self.state = _Light(state)
+
+    def do(self, action: tuple[str, ...]) -> None:
+        if self.budget is not None and len(self.plan) >= self.budget:
+            raise _TooLong
+        s, verb, args = self.state, action[0], action[1:]
+        if verb == "walk":
+            s.place = args[0]
+        elif verb == "grab":
+            s.hands[s.free_hands()[0]] = args[0]
+            del s.where[args[0]]
+        elif verb in ("putin", "putback"):
+            del s.hands[next(h for h, i in s.hands.items() if i == args[0])]
+            s.where[args[0]] = args[1]
+        elif verb in ("open", "close"):
+            (s.facts.discard if verb == "open" else s.facts.add)(("closed", args[0]))
+        elif verb in ("switchon", "switchoff"):
+            (s.facts.add if verb == "switchon" else s.facts.discard)(("switched-on", args[0]))
+        else:
+            raise AssertionError(f"the sketch does not know {verb}")  # a bug in this module
+        self.plan.append(action)
+
+
 def scripted_plan(world: HouseholdWorld, state: WorldState, goal: Goal) -> list[str]:
     """A valid plan from ``state`` to ``goal`` as PDDL action strings.
 
     Raises ``InfeasibleAction`` when the scene lacks the objects the goal counts.
     """
-    script = _Script(world, state)
+    return _scripted(world, state, goal, None)
+
+
+def scripted_plan_fits(world: HouseholdWorld, state: WorldState, goal: Goal,
+                       max_length: int) -> bool:
+    """``len(scripted_plan(world, state, goal)) <= max_length``, without finishing a plan
+    that is already longer: the script stops at its ``max_length + 1``-th action. Task
+    sampling rejects most candidate goals this way (their plans run 50% past the limit).
+
+    The script runs as a sketch first (``_Sketch``: its moves without the simulator); only a
+    plan that fits is replayed through ``HouseholdWorld.apply``, which checks every action as
+    ``scripted_plan`` does. Same answer (tested: sketch and plan have the same actions).
+    """
+    try:
+        _scripted(world, state, goal, max_length, _Sketch)
+        _scripted(world, state, goal, max_length, _Script)
+    except _TooLong:
+        return False
+    return True
+
+
+def _scripted(world: HouseholdWorld, state: WorldState, goal: Goal, budget: int | None,
+              kind: type[_Script] = _Script) -> list[str]:
+    script = kind(world, state, budget)
     classes = world.object_types(state)
     relations = [p for p in goal.predicates if p.relation in ("INSIDE", "ON")]
     # Items already counting towards a predicate stay where they are.
@@ -126,6 +213,6 @@ def scripted_plan(world: HouseholdWorld, state: WorldState, goal: Goal) -> list[
             if ("closed", target) not in script.state.facts:
                 script.do(("close", target))
             script.do(("switchon", target))
-    if not world.is_goal(script.state, goal):
+    if kind is _Script and not world.is_goal(script.state, goal):
         raise AssertionError(f"scripted plan misses {goal}")  # a bug in this script
     return ["(" + " ".join(a) + ")" for a in script.plan]

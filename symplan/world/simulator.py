@@ -176,7 +176,7 @@ class HouseholdWorld:
         self._node_cache: dict[tuple, Node] = {}
         self._edge_cache: dict[tuple, Edge] = {}
         self._parsed: dict[str | tuple, GroundAction] = {}
-        self._goal_keys: dict[Goal, list] = {}  # goal_counts' look-up keys per goal
+        self._goal_keys: dict[Goal, tuple] = {}  # goal_counts: (look-up keys, targets)
         self._grounded: dict[GroundAction, tuple] = {}
 
     # ----------------------------------------------------------------- states
@@ -487,8 +487,8 @@ class HouseholdWorld:
     def goal_counts(self, state: WorldState, goal: Goal) -> list[int]:
         """``predicate_progress`` of every goal predicate, from one pass over the facts (the
         env asks after every step)."""
-        keys = self._goal_keys.get(goal)
-        if keys is None:  # per predicate: (fact, None) for CLOSE/TURNON, else (None, key)
+        found = self._goal_keys.get(goal)
+        if found is None:  # per predicate: (fact, None) for CLOSE/TURNON, else (None, key)
             keys = []
             for pred in goal.predicates:
                 target = self.target_of(pred)
@@ -501,12 +501,17 @@ class HouseholdWorld:
                     keys.append((None, (rel, target, pred.args[0])))
             if len(self._goal_keys) > NODE_CACHE:
                 self._goal_keys.clear()
-            self._goal_keys[goal] = keys
+            targets = frozenset(key[1] for _, key in keys if key is not None)
+            found = self._goal_keys[goal] = (keys, targets)
+        keys, targets = found
         classes = self.object_types(state)
-        placed: dict[tuple[str, str | None, str | None], int] = {}
-        for item, rel, holder in state.placed():
-            key = (rel, holder, classes.get(item))
-            placed[key] = placed.get(key, 0) + 1
+        # Only the items on or in a goal target can count: the others are not even keyed.
+        _, where, relation, _ = state._index
+        placed: dict[tuple[str | None, str, str | None], int] = {}
+        for item, holder in where.items():
+            if holder in targets:
+                key = (relation.get(item), holder, classes.get(item))
+                placed[key] = placed.get(key, 0) + 1
         facts = state.facts
         return [int(fact in facts) if fact is not None else min(placed.get(key, 0), pred.count)
                 for (fact, key), pred in zip(keys, goal.predicates, strict=True)]

@@ -29,7 +29,7 @@ from symplan.world.datafiles import HOUSEHOLD_DIR, FieldChecker, read_json
 from symplan.world.goals import Goal, GoalPredicate, load_pools, parse_goal, sample_goal
 from symplan.world.placement import MODES
 from symplan.world.scene import load_scene
-from symplan.world.scripted import scripted_plan
+from symplan.world.scripted import scripted_plan_fits
 from symplan.world.simulator import HouseholdWorld
 from symplan.world.state import WorldState
 
@@ -191,6 +191,12 @@ class TaskSampler:
                                                  self.root)
         return self._worlds[scene]
 
+    def prepare(self, split: str) -> None:
+        """Load every layout ``split`` draws from now: processes forked afterwards (rollout
+        workers) then share them instead of each loading its own."""
+        for scene in self.split(split).scenes:
+            self.world(scene)
+
     def split(self, name: str) -> Split:
         if name not in self.splits:
             raise InputError(f"unknown split '{name}' (have {', '.join(self.splits)})")
@@ -235,7 +241,7 @@ class TaskSampler:
             if world.is_goal(state, goal):
                 return True
             return max_plan_length is not None and \
-                len(scripted_plan(world, state, goal)) > max_plan_length
+                not scripted_plan_fits(world, state, goal, max_plan_length)
 
         return sample_goal(pool, rng, predicates, multiplicity, available, room, present,
                            satisfied=reject)
