@@ -13,13 +13,17 @@ step (``GroundedStep.disagreements`` empty).
 
 Prints one row per task (``--details``), the fraction carried out, seconds per plan and per
 action (wall and process CPU), and the failures tabulated by kind and by the verb of the
-failing action.
+failing action. With ``--details`` each failure also lists every distinct reason its attempts
+gave (``GroundedStep.reasons``: each stance, torso height and grasp that was tried), grasp
+labels folded together, most frequent first, and a last table counts those reasons over all
+failing plans (instances folded into their classes: "wineglass", "cabinet").
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import re
 import statistics
 import sys
 import time
@@ -56,6 +60,15 @@ def run_task(sampler: TaskSampler, task, seed: int):
     return run, cpu, disagree, len(oracle.plan)
 
 
+def distinct_reasons(reasons: list[str]) -> list[tuple[str, int]]:
+    """The reasons with grasp labels and numbers folded ("no inverse kinematics for a
+    side1~ grasp of wineglass_3" -> "... for a grasp of wineglass_3"), counted, most
+    frequent first."""
+    folded = [re.sub(r"\d+\.\d+", "N", re.sub(r"for an? \S+ grasp", "for a grasp", r))
+              for r in reasons]
+    return collections.Counter(folded).most_common()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--tasks", type=int, default=21)
@@ -73,6 +86,7 @@ def main(argv=None) -> int:
     kinds: collections.Counter = collections.Counter()
     verbs: collections.Counter = collections.Counter()
     reasons: list[str] = []
+    all_reasons: collections.Counter = collections.Counter()
     if args.details:
         print("| scene | seed | plan length | carried out | actions done | wall s | failure |")
         print("| --- | --- | --- | --- | --- | --- | --- |")
@@ -92,6 +106,12 @@ def main(argv=None) -> int:
             kinds[failure.kind] += 1
             verbs[failure.action.strip("()").split()[0]] += 1
             what = f"{failure.action}: [{failure.kind}] {failure.reason}"
+            counted = distinct_reasons(failure.reasons or [failure.reason])
+            for text, _n in counted:
+                all_reasons[re.sub(r"\b([a-z]+)_\d+\b", r"\1", text)] += 1
+            if args.details and len(counted) > 1:
+                what += " (all reasons: " + "; ".join(
+                    f"{text} x{n}" if n > 1 else text for text, n in counted) + ")"
         elif disagree is not None:
             kinds["disagreement"] += 1
             verbs[disagree.action.strip("()").split()[0]] += 1
@@ -123,6 +143,10 @@ def main(argv=None) -> int:
         print("\nFailures:")
         for r in reasons:
             print(f"- {r}")
+        if args.details:
+            print("\n| reason (any attempt of a failing action) | plans |\n| --- | --- |")
+            for text, n in all_reasons.most_common():
+                print(f"| {text} | {n} |")
     return 0
 
 

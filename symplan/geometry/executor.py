@@ -59,6 +59,8 @@ class GroundedStep:
     checks: int = 0
     disagreements: list[str] = field(default_factory=list)
     frames: list[dict] = field(default_factory=list)
+    # Every distinct reason the failed attempts gave (``reason`` first); empty on success.
+    reasons: list[str] = field(default_factory=list)
 
     def arm_trajectory(self) -> np.ndarray:
         """All arm waypoints of the step as rows (side index 0 right / 1 left, q1..q7)."""
@@ -73,7 +75,7 @@ class GroundedStep:
             "arm_paths": [{"hand": s, "path": p.round(5).tolist()} for s, p in self.arm_paths],
             "object_poses": self.object_poses, "robot": self.robot,
             "planning_time": self.planning_time, "checks": self.checks,
-            "disagreements": list(self.disagreements),
+            "disagreements": list(self.disagreements), "reasons": list(self.reasons),
         }
 
 
@@ -176,6 +178,7 @@ class GroundedExecutor:
         except PrimitiveFailure as err:
             saved.restore(self.robot)
             step = self._failed(text, err.kind, err.reason)
+            step.reasons = list(err.details)
             step.planning_time = time.perf_counter() - t0
             return step, state
         planning = time.perf_counter() - t0
@@ -221,7 +224,7 @@ class GroundedExecutor:
 
     def _failed(self, text: str, kind: str, reason: str) -> GroundedStep:
         return GroundedStep(text, False, reason, kind, object_poses=self.object_poses(),
-                            robot=self.robot_state())
+                            robot=self.robot_state(), reasons=[reason])
 
     # ------------------------------------------------------------- observation
     def object_poses(self) -> dict[str, list[float]]:

@@ -38,12 +38,19 @@ from symplan.geometry.robot import (
     MOUNT_X,
     MOUNT_Y,
     PLATE,
+    READY,
     TRAVEL_LIFT,
     TUCK,
     MobileManipulator,
 )
-from symplan.geometry.scene import GeometricScene, find_spot, leaf_owner
-from symplan.geometry.shapes import Grasp, grasp_frame
+from symplan.geometry.scene import (
+    PASS_OVER,
+    GeometricScene,
+    find_spot,
+    leaf_owner,
+    shape_objects,
+)
+from symplan.geometry.shapes import Grasp, ItemShape, grasp_frame
 
 PRE_GRASP = 0.10  # metres the gripper stops short of a grasp along its approach
 STAGE = 0.30  # metres back along the approach at most: outside the holder, where planning aims
@@ -53,6 +60,7 @@ REACH_IN = (0.55, 0.62, 0.47, 0.70)  # shoulder-to-target distances for a reach 
 REACH_LOW = (0.66, 0.58, 0.74)  # ... into a shelf well below the lowest shoulder
 REACH_DOWN = (0.48, 0.58, 0.40, 0.66)  # ... for a reach down onto a surface
 LIFT_ITEM = 0.025  # metres an item is raised off its support before it is pulled out
+LIFT_OVER = (0.045, 0.065)  # ... higher, where a lower item in front is in its way out
 SHOULDER = 0.333  # Panda joint 2 above the arm's base
 STABLE_DRIFT = (0.01, 0.08)  # metres, radians an item may move when let go
 SWING_STEP = math.radians(5)
@@ -61,9 +69,13 @@ SWING_STEP = math.radians(5)
 class PrimitiveFailure(Exception):
     """A primitive found no motion; ``kind`` sorts the reason for an expert that replans."""
 
-    def __init__(self, kind: str, reason: str) -> None:
+    def __init__(self, kind: str, reason: str, details: tuple[str, ...] | list[str] = ()
+                 ) -> None:
         self.kind = kind
         self.reason = reason
+        # Every distinct reason met on the way (stances, torso heights, grasps), the
+        # summarised ``reason`` first: what a benchmark or a person debugging wants to see.
+        self.details = tuple(dict.fromkeys([reason, *details]))
         super().__init__(reason)
 
 
@@ -385,6 +397,7 @@ def reaches_for(robot: MobileManipulator, z: float, relation: str) -> tuple[floa
 
 
 TOP_IN_SHELF = 0.04  # metres over an item that a hand reaching down inside a shelf starts
+FINGERS_OVER = 0.02  # ... at least this much over the item's top once the fingers rise off it
 
 
 def _out_front(geo: GeometricScene, furniture: str, pose: np.ndarray, extra: float = 0.0
@@ -401,47 +414,80 @@ def _out_front(geo: GeometricScene, furniture: str, pose: np.ndarray, extra: flo
 
 
 def grab_poses(geo: GeometricScene, furniture: str, world: np.ndarray, relation: str,
-               lift: float) -> list[np.ndarray]:
+               lift: float, level: bool = False, over: float = 0.0) -> list[np.ndarray]:
     """Gripper poses of a grab: staging, pre-grasp, grasp, lifted, backing out, out. A
     hand that takes an item from above inside a shelf comes in level, over the item, goes
-    down, and leaves level (there is no room to come from high above)."""
+    down, and leaves level (there is no room to come from high above). ``level``: a
+    pitched grasp inside a shelf moves in and out horizontally too (``level_moves``).
+    ``over``: how far the grasp point is below the item's top (from above, the fingers
+    then come in that much higher, clear of it)."""
     up = shifted(world, 0.0, lift)
     if relation == "inside" and world[2, 2] < -0.85:
-        pre = shifted(world, -TOP_IN_SHELF)
-        out = _out_front(geo, furniture, shifted(up, -TOP_IN_SHELF))
-        return [_out_front(geo, furniture, pre), pre, world, up,
-                shifted(up, -TOP_IN_SHELF), out]
-    stage = stage_distance(geo, furniture, world, relation)
-    return [shifted(world, -stage), shifted(world, -PRE_GRASP), world, up,
-            shifted(up, -PRE_GRASP), shifted(up, -stage)]
+        top = max(TOP_IN_SHELF, over + FINGERS_OVER)
+        pre = shifted(world, -top)
+        out = _out_front(geo, furniture, shifted(up, -top))
+        return [_out_front(geo, furniture, pre), pre, world, up, shifted(up, -top), out]
+    stage = stage_distance(geo, furniture, world, relation, level)
+    back = backed_level if level else shifted
+    return [back(world, -stage), back(world, -PRE_GRASP), world, up,
+            back(up, -PRE_GRASP), back(up, -stage)]
 
 
 def place_poses(geo: GeometricScene, furniture: str, world: np.ndarray, relation: str,
-                raise_by: float) -> list[np.ndarray]:
+                raise_by: float, level: bool = False, over: float = 0.0) -> list[np.ndarray]:
     """Gripper poses of a placement: staging, pre-place, above the spot, at it (let go),
-    backing off, out; from above inside a shelf as ``grab_poses`` has it."""
+    backing off, out; from above inside a shelf, and pitched (``level``), as ``grab_poses``
+    has it (the open fingers rise clear of the item's top, ``over``, before leaving)."""
     above = shifted(world, 0.0, raise_by)
     if relation == "inside" and world[2, 2] < -0.85:
         pre = shifted(above, -TOP_IN_SHELF)
-        back = shifted(world, -TOP_IN_SHELF)
+        back = shifted(world, -max(TOP_IN_SHELF, over + FINGERS_OVER))
         return [_out_front(geo, furniture, pre), pre, above, world, back,
                 _out_front(geo, furniture, back)]
-    stage = stage_distance(geo, furniture, above, relation)
-    return [shifted(above, -stage), shifted(above, -PRE_GRASP), above, world,
-            shifted(world, -PRE_GRASP), shifted(world, -stage)]
+    stage = stage_distance(geo, furniture, above, relation, level)
+    back = backed_level if level else shifted
+    return [back(above, -stage), back(above, -PRE_GRASP), above, world,
+            back(world, -PRE_GRASP), back(world, -stage)]
+
+
+def level_moves(shape: ItemShape, grasp_world: np.ndarray, relation: str) -> bool:
+    """Whether a grasp moves in and out of a shelf horizontally although it is pitched:
+    backing out along a pitched approach raises the hand (6 cm per 10 cm at 40 degrees)
+    into the level above, or at the staging pose into the carcass over the opening of a
+    microwave. The fingers close horizontally across the item, so sliding them in level
+    keeps one either side of it. Not a dish's rim pinch: pitched along the curved rim, it
+    would slide a finger through the wall."""
+    a_z = float(grasp_world[2, 2])
+    return relation == "inside" and -0.85 <= a_z < -0.1 and shape.family != "dish"
+
+
+def over_top(item_pose: np.ndarray, shape: ItemShape, grasp_world: np.ndarray) -> float:
+    """How far the grasp point is below the top of the upright item at ``item_pose``."""
+    return max(float(item_pose[2, 3]) + shape.half_height - float(grasp_world[2, 3]), 0.0)
+
+
+def backed_level(pose: np.ndarray, along_approach: float) -> np.ndarray:
+    """``pose`` moved along the horizontal part of its approach (negative = back), at the
+    same height."""
+    h = np.array([pose[0, 2], pose[1, 2], 0.0])
+    out = pose.copy()
+    out[:3, 3] = pose[:3, 3] + h / max(float(np.linalg.norm(h)), 1e-9) * along_approach
+    return out
 
 
 def stage_distance(geo: GeometricScene, furniture: str, grasp_world: np.ndarray,
-                   relation: str) -> float:
-    """How far back along the approach the gripper starts its straight move in: just
-    outside the piece's front for a reach into a container (the hand and fingers clear of
-    it), ``STAGE`` above for a surface. A fixed distance would put the staging pose of a
-    shallow reach inside the robot's own body."""
+                   relation: str, level: bool = False) -> float:
+    """How far back along the approach (horizontally for ``level``) the gripper starts its
+    straight move in: just outside the piece's front for a reach into a container (the
+    hand and fingers clear of it), ``STAGE`` above for a surface. A fixed distance would put
+    the staging pose of a shallow reach inside the robot's own body."""
     if relation != "inside":
         return STAGE_ABOVE
     frame = geo.frame(furniture)
     piece = geo.piece(furniture)
     a = grasp_world[:3, 2]
+    if level:
+        a = np.array([a[0], a[1], 0.0]) / max(float(np.linalg.norm(a[:2])), 1e-9)
     local = tf.invert(frame) @ np.append(grasp_world[:3, 3], 1.0)
     depth = piece.size[0] / 2 - float(local[0])  # behind the front face
     into = max(float(np.dot(a, -frame[:3, 0])), 0.3)
@@ -551,8 +597,8 @@ def ik_chain(robot: MobileManipulator, side: str, poses: list[np.ndarray],
             continue
         out = [q0]
         for k, pose in enumerate(poses[1:], start=1):
-            q = arm.ik(pose, rng, restarts=3, seed_q=out[-1])
-            if q is None or float(np.max(np.abs(q - out[-1]))) > 1.0:
+            q = _follow(arm, poses[k - 1], pose, out[-1], rng)
+            if q is None:
                 break  # no solution, or it jumped to another branch: not a straight move
             if valid is not None and not valid(k, q):
                 break
@@ -560,6 +606,32 @@ def ik_chain(robot: MobileManipulator, side: str, poses: list[np.ndarray],
         if len(out) == len(poses):
             return out
     return None
+
+
+CHAIN_STEP = 0.05  # metres between the poses IK follows along a straight move of the hand
+
+
+def _follow(arm, start: np.ndarray, goal: np.ndarray, q: np.ndarray,
+            rng: np.random.Generator) -> np.ndarray | None:
+    """IK at ``goal`` reached from ``q`` (at ``start``) through intermediate poses
+    ``CHAIN_STEP`` apart, each seeding the next: solved in one jump, a long move in (0.2 m
+    from staging to pre-grasp, arm stretched low) lands on another branch of the arm more
+    often than not. None when a step has no solution or jumps (over 1 rad in a joint). The
+    one jump is tried first: it mostly works, and each step is an IK solve."""
+    direct = arm.ik(goal, rng, restarts=3, seed_q=q)
+    if direct is not None and float(np.max(np.abs(direct - q))) <= 1.0:
+        return direct
+    n = int(math.ceil(float(np.linalg.norm(goal[:3, 3] - start[:3, 3])) / CHAIN_STEP))
+    if n <= 1:
+        return None
+    for j in range(1, n + 1):
+        pose = goal.copy()
+        pose[:3, 3] = start[:3, 3] + (goal[:3, 3] - start[:3, 3]) * (j / n)
+        nxt = arm.ik(pose, rng, restarts=3, seed_q=q)
+        if nxt is None or float(np.max(np.abs(nxt - q))) > 1.0:
+            return None
+        q = nxt
+    return q
 
 
 def hand_clear(geo: GeometricScene, robot: MobileManipulator, grasp_world: np.ndarray,
@@ -575,6 +647,26 @@ def hand_clear(geo: GeometricScene, robot: MobileManipulator, grasp_world: np.nd
         col.set_pose(obj, hand @ shape.local)
         objs.append(obj)
     return not geo.collides(objs, ignore)
+
+
+def sweep_clear(geo: GeometricScene, robot: MobileManipulator, poses: list[np.ndarray],
+                shape: ItemShape | None = None, grasp: Grasp | None = None,
+                ignore: frozenset[str] = frozenset(), step: float = 0.04) -> bool:
+    """Whether the open hand, and the item of ``shape`` held with ``grasp`` if given, touch
+    nothing along the straight lines through gripper ``poses`` (every ``step`` metres):
+    ``hand_clear`` along the way in, no IK needed, so that spots and grasps whose way is
+    blocked by a neighbour do not take the IK budget."""
+    for a, b in zip(poses, poses[1:], strict=False):
+        n = max(1, int(math.ceil(float(np.linalg.norm(b[:3, 3] - a[:3, 3])) / step)))
+        for j in range(n + 1):
+            pose = b.copy()
+            pose[:3, 3] = a[:3, 3] + (b[:3, 3] - a[:3, 3]) * (j / n)
+            if not hand_clear(geo, robot, pose, ignore):
+                return False
+            if shape is not None and grasp is not None and geo.collides(
+                    shape_objects(shape, pose @ tf.invert(grasp.item_T_grasp)), ignore):
+                return False
+    return True
 
 
 def straight(planner: MotionPlanner, checker: ArmChecker, a: np.ndarray, b: np.ndarray,
@@ -639,11 +731,34 @@ def _free_at_travel_lift(geo: GeometricScene, robot: MobileManipulator, side: st
         robot.set_lift(saved)
 
 
+# Joint-1 turns (outward) and joint-2 changes of the tuck where the tuck itself is taken: the
+# other hand carries a plate 24 cm across over the shoulder plate, into this arm's tuck.
+REST_VARIANTS = ((0.0, 0.0), (0.5, 0.0), (1.0, 0.0), (0.5, 0.4), (1.4, 0.0), (0.0, 0.4))
+READY_VARIANTS = ((0.8, 0.0), (1.4, 0.0), (0.8, -0.5), (1.4, -0.5))
+
+
+def rest_config(geo: GeometricScene, robot: MobileManipulator, side: str) -> np.ndarray:
+    """Where an empty arm waits: the tuck, or where what the other hand carries is in the
+    tuck's way, the tuck turned outward, or last the arm raised (``READY``, turned outward:
+    a tray carried over the middle of the shoulder plate leaves no tuck free), checked here
+    and at travel height; the tuck when none is free (the planner then says what it hits)."""
+    checker = ArmChecker(geo, robot, side)
+    out = -1.0 if side == "right" else 1.0
+    for base, variants in ((TUCK, REST_VARIANTS), (READY, READY_VARIANTS)):
+        for turn, raise_ in variants:
+            q = np.array(base)
+            q[0] += out * turn
+            q[1] += raise_
+            if checker.valid(q) and _free_at_travel_lift(geo, robot, side, q):
+                return q
+    return np.array(TUCK)
+
+
 def tuck_or_carry(geo: GeometricScene, robot: MobileManipulator, side: str,
                   rng: np.random.Generator) -> np.ndarray:
     arm = robot.arms[side]
     if arm.held is None:
-        return np.array(TUCK)
+        return rest_config(geo, robot, side)
     return carry_config(geo, robot, side, arm.held.grasp, arm.held.item, rng)
 
 
@@ -786,6 +901,7 @@ class Manipulator:
         carried items can hem an arm in."""
         start = Pose.of(self.robot)
         reasons: list[str] = []
+        details: list[str] = []
         aside_tried = False
         here = tuple(float(v) for v in self.robot.base)
         if stances:
@@ -817,6 +933,7 @@ class Manipulator:
                                 leave_known = self._can_leave()
                             stuck = not leave_known
                             reasons.append(err.reason)
+                            details.extend(err.details)
                             break
                     if abs(lift - self.robot.lift) > 1e-6:
                         motion.segments.append(Segment("lift", lift_motion(self.geo,
@@ -826,7 +943,11 @@ class Manipulator:
                     return motion
                 except PrimitiveFailure as err:
                     reasons.append(err.reason)
-                    if err.kind != "motion" or side is None or aside_tried:
+                    details.extend(err.details)
+                    # No path, or no IK (the other arm's load in the way at staging): move
+                    # the other arm to another carry pose once and try again.
+                    if err.kind not in ("motion", "grasp", "place") or side is None \
+                            or aside_tried or (err.kind != "motion" and self._other_empty(side)):
                         continue
                     aside_tried = True
                     try:
@@ -835,8 +956,12 @@ class Manipulator:
                             return motion
                     except PrimitiveFailure as again:
                         reasons.append(again.reason)
+                        details.extend(again.details)
         start.restore(self.robot)
-        raise PrimitiveFailure("unreachable", _summarize(reasons))
+        raise PrimitiveFailure("unreachable", _summarize(reasons), details)
+
+    def _other_empty(self, side: str) -> bool:
+        return self.robot.arms["left" if side == "right" else "right"].held is None
 
     def _can_leave(self) -> bool:
         """Whether the base can drive off from where it stands (after backing out, as
@@ -856,7 +981,7 @@ class Manipulator:
         other = "left" if side == "right" else "right"
         arm = robot.arms[other]
         if arm.held is None:
-            goals = [np.array(TUCK)]
+            goals = [rest_config(geo, robot, other)]
         else:
             found = []
             for q in carry_configs(geo, robot, other, arm.held.grasp, arm.held.item, self.rng):
@@ -879,15 +1004,94 @@ class Manipulator:
              then: tuple[str, str] | None = None, suited_only: bool = False) -> Motion:
         """Take ``item`` from ``furniture`` with hand ``side``. ``then`` (holder, relation):
         where the plan puts the item next, so that the grasp suits it (see ``for_next``;
-        ``suited_only``: only grasps that suit it)."""
+        ``suited_only``: only grasps that suit it). When that fails inside a shelf and an
+        item in front is in the way, that item is first moved aside, to another spot
+        inside the same piece, within the one action (``_grab_past``)."""
+        try:
+            return self._grab(item, furniture, side, then, suited_only)
+        except PrimitiveFailure as err:
+            blockers = in_the_way(self.geo, item, furniture) \
+                if err.kind in ("grasp", "unreachable") else []
+            # (no use where the open hand fits at no grasp at all: a pancake flat on a shelf)
+            if not blockers or not any(
+                    hand_clear(self.geo, self.robot, world, frozenset({item}))
+                    for _g, world in world_grasps(self.geo, item, furniture, "inside")):
+                raise
+            try:
+                return self._grab_past(item, furniture, side, then, suited_only, blockers)
+            except PrimitiveFailure as again:
+                raise PrimitiveFailure(err.kind, err.reason,
+                                       [*err.details, *again.details]) from None
+
+    def _grab_past(self, item: str, furniture: str, side: str,
+                   then: tuple[str, str] | None, suited_only: bool, blockers: list[str]
+                   ) -> Motion:
+        """Take a blocker out with hand ``side``, put it back inside ``furniture`` out of
+        ``item``'s way, then take ``item``. The blocker stays inside the piece, so the
+        symbolic state is the one the plain grab has. Planned in the scene as it will be,
+        which is restored afterwards: nothing moves before ``Motion.apply``."""
+        geo, robot = self.geo, self.robot
+        start = Pose.of(robot)
+        reasons: list[str] = []
+        for blocker in blockers[:2]:
+            avoid = _keep_clear_of(geo, item, furniture, blocker)
+            saved = geo.item_poses[blocker].copy()
+            start.restore(robot)
+            try:
+                take = self._grab(blocker, furniture, side)
+                grasp = next(seg.grasp for seg in take.segments if seg.kind == "attach")
+                geo.lift_item(blocker)
+                robot.attach(side, blocker, geo.shapes[blocker], grasp)
+                # (out of the way leaves few spots: look harder than a plain put does)
+                put = self._place(blocker, furniture, "inside", side, avoid=avoid, tries=150)
+                spot = next(seg.pose for seg in put.segments if seg.kind == "release")
+                robot.detach(side)
+                geo.drop_item(blocker, spot)
+                final = self._grab(item, furniture, side, then, suited_only)
+                parts = (take, put, final)
+                return Motion([seg for m in parts for seg in m.segments],
+                              sum(m.planning_time for m in parts), sum(m.checks for m in parts))
+            except PrimitiveFailure as err:
+                reasons.append(f"moving {blocker} aside: {err.reason}")
+            finally:
+                if robot.arms[side].held is not None:
+                    robot.detach(side)
+                geo.drop_item(blocker, saved)
+        start.restore(robot)
+        raise PrimitiveFailure("blocked", _summarize(reasons), reasons)
+
+    def _grab(self, item: str, furniture: str, side: str,
+              then: tuple[str, str] | None = None, suited_only: bool = False) -> Motion:
         geo = self.geo
         relation = "inside" if geo.support_of(item) and geo.support_of(item)[1] == "inside" \
             else "on"
         relation = reach_relation(geo, furniture, relation)
         # Grasps whose open hand would already be in a shelf, a wall or a neighbour are no
         # use: leaving them out here lets the IK budget go to those that can work.
-        grasps = [gw for gw in world_grasps(geo, item, furniture, relation)
-                  if hand_clear(geo, self.robot, gw[1], frozenset({item}))]
+        shape = geo.shapes[item]
+        mine = frozenset({item})
+        lifts: dict[int, float] = {}  # id of a grasp's world pose -> how high it lifts
+
+        def clear(world: np.ndarray) -> bool:
+            # The open hand on its way in, and the item in it on its way out, touch nothing;
+            # a wine glass pulled out over the plate in front of it is lifted over it first.
+            if not hand_clear(geo, self.robot, world, mine):
+                return False
+            level = level_moves(shape, world, relation)
+            over = over_top(geo.item_poses[item], shape, world)
+            poses = grab_poses(geo, furniture, world, relation, 0.0, level, over)
+            if not sweep_clear(geo, self.robot, poses[:3], ignore=mine):
+                return False
+            held = Grasp(tf.invert(geo.item_poses[item]) @ world, 0.0, "")
+            for lift in (LIFT_ITEM, *LIFT_OVER) if relation == "inside" else (0.05,):
+                poses = grab_poses(geo, furniture, world, relation, lift, level, over)
+                # (from the lifted pose: settled by physics, the item may touch its support)
+                if sweep_clear(geo, self.robot, poses[3:], shape, held, ignore=mine):
+                    lifts[id(world)] = lift
+                    return True
+            return False
+
+        grasps = [gw for gw in world_grasps(geo, item, furniture, relation) if clear(gw[1])]
         if then is not None:
             grasps = for_next(geo, grasps, *then)
             if suited_only:
@@ -914,20 +1118,24 @@ class Manipulator:
                 return (free if k < 2 else touching).valid(q)
 
             deeper, kind = None, "grasp"  # a failure past IK says more than one at IK
+            seen: list[str] = []
             for grasp, world in grasps[:8]:
-                lift = LIFT_ITEM if relation == "inside" else 0.05
-                poses = grab_poses(geo, furniture, world, relation, lift)
+                poses = grab_poses(geo, furniture, world, relation, lifts[id(world)],
+                                   level_moves(shape, world, relation),
+                                   over_top(geo.item_poses[item], shape, world))
                 qs = ik_chain(self.robot, side, poses, self.rng, valid=valid)
                 if qs is None:
                     last = f"no inverse kinematics for a {grasp.label} grasp of {item}"
+                    seen.append(last)
                     continue
                 try:
                     self._grab_with(motion, item, side, grasp, qs)
                     return
                 except PrimitiveFailure as err:
                     deeper = deeper or err.reason
+                    seen.extend(err.details)
                     kind = "motion" if err.kind == "motion" else kind
-            raise PrimitiveFailure(kind, deeper or last)
+            raise PrimitiveFailure(kind, deeper or last, seen)
 
         return self.at_furniture(furniture, target_z, attempt, _aboves(relation),
                                  stances=stances, side=side)
@@ -988,8 +1196,9 @@ class Manipulator:
                 raise
             try:
                 return self._regrasp_and_place(item, furniture, relation, side)
-            except PrimitiveFailure:
-                raise err from None
+            except PrimitiveFailure as again:
+                raise PrimitiveFailure(err.kind, err.reason,
+                                       [*err.details, *again.details]) from None
 
     def _regrasp_and_place(self, item: str, furniture: str, relation: str, side: str
                            ) -> Motion:
@@ -1028,14 +1237,17 @@ class Manipulator:
                 robot.attach(side, item, held.shape, held.grasp)
         start.restore(robot)
         raise PrimitiveFailure("place", f"no regrasp of {item} for {furniture} worked: "
-                                        f"{_summarize(reasons)}")
+                                        f"{_summarize(reasons)}",
+                               [f"regrasp: {r}" for r in reasons])
 
     def _place(self, item: str, furniture: str, relation: str, side: str,
-               regions: tuple[Region, ...] | None = None, light: bool = False) -> Motion:
+               regions: tuple[Region, ...] | None = None, light: bool = False,
+               avoid: Callable[[np.ndarray], bool] | None = None, tries: int = 40) -> Motion:
         """``place`` without the regrasp (``regions``: on those support regions instead of
         the piece's own, e.g. the bare top of a cabinet where an item is set down for a
         moment; ``light``: fewer spots, stances and torso heights, for such a set-down,
-        which has other places to try)."""
+        which has other places to try; ``avoid(pose)``: spots not to use; ``tries``: spots
+        sampled per region and search)."""
         geo, robot = self.geo, self.robot
         arm = robot.arms[side]
         if arm.held is None or arm.held.item != item:
@@ -1047,29 +1259,41 @@ class Manipulator:
         side_grasp = abs(a_item[2]) < 0.85  # level or pitched: the approach has a heading
         reach = reach_relation(geo, furniture, relation)
         raise_by = LIFT_ITEM if reach == "inside" else 0.05
+        raises: dict[bytes, float] = {}  # a spot -> how high above it the item comes in
         if regions is None and reach == "inside":
             regions = by_comfort(geo, furniture, geo.models[furniture].regions_for(relation))
 
         def accept(pose: np.ndarray) -> bool:
+            if avoid is not None and avoid(pose):
+                return False
             if side_grasp:
                 a = pose[:3, :3] @ a_item
                 if float(np.dot(a[:2], -front)) < 0.8 * float(np.linalg.norm(a[:2])):
                     return False
             # The hand (open fingers included) must fit where it lets go from: a spot
             # near a basin's wall or a shelf's side can hold the item but not the hand.
-            release = shifted(pose @ grasp.item_T_grasp, 0.0, raise_by)
-            if not hand_clear(geo, robot, release):
+            world = pose @ grasp.item_T_grasp
+            if not hand_clear(geo, robot, world):
                 return False
-            # ... and where it comes in from (the pre-place pose): a glass held pitched,
-            # deep in a basin, has the hand in the basin's front wall there.
-            if not hand_clear(geo, robot, shifted(release, -PRE_GRASP)):
+            # ... and on the way in, from the staging pose down to just above the spot,
+            # with the item in hand: a glass held pitched, deep in a basin, has the hand in
+            # the basin's front wall there; an item already in a microwave is in the way
+            # of a hand that comes in beside its lane.
+            level = level_moves(shape, world, reach)
+            over = over_top(pose, shape, world)
+            for height in (raise_by, *LIFT_OVER) if reach == "inside" else (raise_by,):
+                poses = place_poses(geo, furniture, world, reach, height, level, over)
+                if sweep_clear(geo, robot, poses[:3], shape, grasp):
+                    raises[pose.tobytes()] = height
+                    break
+            else:
                 return False
             moved, turned = geo.settle_drift(item, pose)
             return moved <= STABLE_DRIFT[0] and turned <= STABLE_DRIFT[1]
 
         spots = []
         for _ in range(6):
-            spot = find_spot(geo, furniture, relation, shape, self.rng, tries=40,
+            spot = find_spot(geo, furniture, relation, shape, self.rng, tries=tries,
                              accept=accept, yaws=self._place_yaws(a_item, side_grasp),
                              regions=regions)
             if spot is not None:
@@ -1094,21 +1318,27 @@ class Manipulator:
                 return holding.valid(q) if k < 3 else True  # down to just above the spot
 
             deeper, kind = None, "place"  # a failure past IK says more than one at IK
+            seen: list[str] = []
             for spot in spots:
                 world = spot @ grasp.item_T_grasp
-                poses = place_poses(geo, furniture, world, relation, raise_by)
+                poses = place_poses(geo, furniture, world, relation,
+                                    raises.get(spot.tobytes(), raise_by),
+                                    level_moves(shape, world, relation),
+                                    over_top(spot, shape, world))
                 qs = ik_chain(robot, side, poses, self.rng, restarts=6 if light else 14,
                               valid=valid)
                 if qs is None:
                     last = f"no inverse kinematics to put {item} down there"
+                    seen.append(last)
                     continue
                 try:
                     self._place_with(motion, item, side, spot, qs)
                     return
                 except PrimitiveFailure as err:
                     deeper = deeper or err.reason
+                    seen.extend(err.details)
                     kind = "motion" if err.kind == "motion" else kind
-            raise PrimitiveFailure(kind, deeper or last)
+            raise PrimitiveFailure(kind, deeper or last, seen)
 
         aboves = _aboves(relation)[:2] if light else _aboves(relation)
         return self.at_furniture(furniture, target_z, attempt, aboves, stances=stances,
@@ -1155,9 +1385,10 @@ class Manipulator:
                 motion.add_path("arm", straight(planner, free, back, out, "pulling out"), side)
                 robot.set_arm(side, out)
                 motion.segments.append(Segment("settle", item=item))
-                motion.add_path("arm", planner.plan_arm(geo, robot, side, np.array(TUCK),
-                                                        self.rng, checker=free), side)
-                robot.set_arm(side, np.array(TUCK))
+                rest = rest_config(geo, robot, side)
+                motion.add_path("arm", planner.plan_arm(geo, robot, side, rest, self.rng,
+                                                        checker=free), side)
+                robot.set_arm(side, rest)
             finally:
                 geo.lift_item(item)
                 robot.attach(side, held.item, held.shape, held.grasp)
@@ -1303,9 +1534,10 @@ class Manipulator:
         motion.add_path("arm", straight(planner, touching, qs[1], qs[0], "letting go"), side)
         robot.set_arm(side, qs[0])
         free = ArmChecker(geo, robot, side)
-        motion.add_path("arm", planner.plan_arm(geo, robot, side, np.array(TUCK), self.rng,
+        rest = rest_config(geo, robot, side)
+        motion.add_path("arm", planner.plan_arm(geo, robot, side, rest, self.rng,
                                                 checker=free), side)
-        robot.set_arm(side, np.array(TUCK))
+        robot.set_arm(side, rest)
 
     def _swing(self, motion: Motion, furniture: str, target: float) -> None:
         """Swing the leaves to ``target``: every intermediate angle must be free of the robot
@@ -1380,9 +1612,10 @@ class Manipulator:
             motion.add_path("arm", straight(planner, touching, qs[1], qs[0], "letting go"),
                             side)
             robot.set_arm(side, qs[0])
-            motion.add_path("arm", planner.plan_arm(geo, robot, side, np.array(TUCK), self.rng,
+            rest = rest_config(geo, robot, side)
+            motion.add_path("arm", planner.plan_arm(geo, robot, side, rest, self.rng,
                                                     checker=ArmChecker(geo, robot, side)), side)
-            robot.set_arm(side, np.array(TUCK))
+            robot.set_arm(side, rest)
 
         return self.at_furniture(furniture, float(point[2]), attempt, (0.1, -0.05, 0.25),
                                  gaps=(0.2, 0.6))
@@ -1469,6 +1702,60 @@ class Manipulator:
 SET_DOWN_RADIUS = 1.3  # metres from the robot to a piece's footprint: near enough to use
 SET_DOWN_HEIGHTS = (0.3, 1.25)  # world heights of a top a hand reaches down onto
 SET_DOWN_MARGIN = 0.05  # metres kept from the edges of a bare top
+
+
+def _shelf_footprint(geo: GeometricScene, item: str, furniture: str
+                     ) -> tuple[np.ndarray, float, float, float]:
+    """An item's pose in ``furniture``'s frame, its bottom and its half extents in x, y."""
+    local = tf.invert(geo.frame(furniture)) @ geo.item_poses[item]
+    yaw = math.atan2(local[1, 0], local[0, 0])
+    c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
+    sx, sy = geo.shapes[item].size[:2]
+    return (local, float(local[2, 3]) - geo.shapes[item].half_height,
+            (c * sx + s * sy) / 2, (s * sx + c * sy) / 2)
+
+
+WAY_HALF = 0.125  # metres either side of an item's centre line a hand reaching it needs
+
+
+def in_the_way(geo: GeometricScene, item: str, furniture: str) -> list[str]:
+    """Items on ``item``'s level inside ``furniture`` that stand in front of it or beside
+    it within a hand's width, taller than what an item is lifted over: those a hand would
+    have to get past; nearest first. Empty for a surface or an open-topped basin."""
+    if geo.support_of(item) != (furniture, "inside") or \
+            reach_relation(geo, furniture, "inside") != "inside":
+        return []
+    local, bottom, hx, hy = _shelf_footprint(geo, item, furniture)
+    x, y = float(local[0, 3]), float(local[1, 3])
+    found = []
+    for other in geo.in_world:
+        if other == item or geo.support_of(other) != (furniture, "inside"):
+            continue
+        o_local, o_bottom, ohx, ohy = _shelf_footprint(geo, other, furniture)
+        ox, oy = float(o_local[0, 3]), float(o_local[1, 3])
+        if abs(o_bottom - bottom) > 0.05 or geo.shapes[other].size[2] <= PASS_OVER:
+            continue
+        if ox + ohx > x - hx and abs(oy - y) < ohy + max(hy, WAY_HALF):
+            found.append((abs(oy - y) + max(x - ox, 0.0), other))
+    return [other for _d, other in sorted(found)]
+
+
+def _keep_clear_of(geo: GeometricScene, item: str, furniture: str, mover: str
+                   ) -> Callable[[np.ndarray], bool]:
+    """A test of spots (poses of ``mover``, world) inside ``furniture`` that would again be
+    in ``item``'s way: on its level, in front of or beside it within a hand's width."""
+    inv = tf.invert(geo.frame(furniture))
+    local, bottom, hx, hy = _shelf_footprint(geo, item, furniture)
+    x, y = float(local[0, 3]), float(local[1, 3])
+    half = geo.shapes[mover].half_height
+    reach = max(hy, WAY_HALF) + max(geo.shapes[mover].size[:2]) / 2
+
+    def blocks(pose: np.ndarray) -> bool:
+        p = inv @ pose
+        return abs(float(p[2, 3]) - half - bottom) < 0.05 and float(p[0, 3]) > x - hx - 0.1 \
+            and abs(float(p[1, 3]) - y) < reach
+
+    return blocks
 
 
 def set_down_places(geo: GeometricScene, robot: MobileManipulator, furniture: str,

@@ -661,11 +661,14 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
         bottom = hint_local[2] - shape.half_height
         candidates.sort(key=lambda r: abs(r.center[2] - bottom))
     cache: dict[int, list[tuple[tuple[float, float, float], bool]]] = {}
+    square = front_yaws(shape)
 
-    def ordered(idx: int, region: Region) -> list[tuple[tuple[float, float, float], bool]]:
+    def ordered(idx: int, region: Region
+                ) -> list[tuple[tuple[float, float, float], tuple[bool, bool]]]:
         """The region's candidate spots (x, y, yaw in the furniture frame) with whether each
-        is reachable, in the order they are tried; sampled once, when first needed (a
-        region never needed draws nothing from ``rng``)."""
+        is reachable (a free lane, and not deeper than ``DEEP_REACH``), in the order they
+        are tried; sampled once, when first needed (a region never needed draws nothing
+        from ``rng``)."""
         if idx in cache:
             return cache[idx]
         spots: list[tuple[float, float, float]] = []
@@ -677,7 +680,7 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             elif relation == "inside":
                 # Square to the front, as a shelf is stocked: a grasp from the front then
                 # comes in straight along the item's lane, not across its neighbours'.
-                yaw = float(rng.choice([0.0, math.pi / 2, math.pi, -math.pi / 2]))
+                yaw = float(rng.choice(square))
             elif rng.random() < 0.7:
                 yaw = float(rng.choice([0.0, math.pi / 2, math.pi, -math.pi / 2]))
             else:
@@ -689,33 +692,46 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             spots.append((region.center[0] + float(rng.uniform(-rx, rx)),
                           region.center[1] + float(rng.uniform(-ry, ry)), yaw))
         if relation != "inside":
-            cache[idx] = [(sp, True) for sp in spots]
+            # Within an arm's reach of the front edge first (stably: the symbolic slot
+            # stays first when it is): a spot at the far side of a 0.9 m table can be
+            # neither put down from the front nor taken again.
+            edge = region.center[0] + region.half[0]
+            spots.sort(key=lambda sp: edge - (sp[0] + _half_footprint(shape, sp[2])[0])
+                       > ON_REACH)
+            cache[idx] = [(sp, (True, False)) for sp in spots]
             return cache[idx]
         # Reachable first: a spot with a free lane to the front, blocking no other item's
-        # lane; among those the lane that wastes least width (it hugs a wall or a
-        # neighbour: lanes side by side leave room for more), then the front-most (a hand
-        # reaches in from the front), then the symbolic slot. An unreachable spot at least
-        # leaves the others' lanes free.
+        # lane; among those one within an arm's reach of the front (``DEEP_REACH``), then
+        # the lane that wastes least width (it hugs a wall or a neighbour: lanes side by
+        # side leave room for more), then the front-most (a hand reaches in from the
+        # front), then the symbolic slot. An unreachable spot at least leaves the others'
+        # lanes free.
         jambs = leaf_jambs(model)
         inside = open_lanes(_level_footprints(geo, holder, region), region, jambs)
         hinted = bool(spots) and hint_local is not None and idx == 0
+        edge = region.center[0] + region.half[0]
+        low = frame[2, 3] + region.center[2] < LOW_LEVEL
         keyed = []
         for k, sp in enumerate(spots):
             free = _lane_free(sp, shape, region, inside, jambs)
             blocks = not free and _blocks_lanes(sp, shape, inside)
             slack = round(_lane_slack(sp, shape, region, inside, jambs) / 0.02) if free else 0
-            keyed.append(((not free, blocks, slack, -round(sp[0] / 0.05),
-                           0 if (hinted and k == 0) else 1), k, sp, free))
-        cache[idx] = [(sp, free) for _key, _k, sp, free in sorted(keyed)]
+            deep = edge - sp[0] > DEEP_REACH[low]
+            keyed.append(((not free, blocks, deep, slack, -round(sp[0] / 0.05),
+                           0 if (hinted and k == 0) else 1), k, sp, (free, free and deep)))
+        cache[idx] = [(sp, kind) for _key, _k, sp, kind in sorted(keyed)]
         return cache[idx]
 
     z_gap = shape.half_height + GAP
-    for reachable in ((True, False) if relation == "inside" else (True,)):
+    # A free lane within reach on any level, then a free lane deeper in, then the rest.
+    passes = ((True, False), (True, True), (False, False)) if relation == "inside" \
+        else ((True, False),)
+    for reachable in passes:
         for idx, region in enumerate(candidates):
             if shape.size[2] + GAP > region.clearance:
                 continue
-            for (x, y, yaw), free in ordered(idx, region):
-                if free != reachable:
+            for (x, y, yaw), kind in ordered(idx, region):
+                if kind != reachable:
                     continue
                 hx, hy = _half_footprint(shape, yaw)
                 if abs(x - region.center[0]) > region.half[0] - hx + 1e-9 \
@@ -730,6 +746,33 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
     return _stack_spot(geo, holder, relation, shape, accept)
 
 
+ON_REACH = 0.4  # metres behind a surface's front edge that a hand still reaches well
+# ... and behind a shelf's front edge to an item's centre, on a level above / below
+# ``LOW_LEVEL`` (world height): a hand at shin height, the arm stretched forward and down
+# from a shoulder at 0.51 m, reaches 0.26 m into a cabinet's lowest level but not 0.33 m.
+DEEP_REACH = {False: 0.3, True: 0.24}
+LOW_LEVEL = 0.3
+SQUARE_YAWS = (0.0, math.pi / 2, math.pi, -math.pi / 2)
+
+
+def front_yaws(shape: ItemShape) -> list[float]:
+    """The headings square to a shelf's front (furniture frame) at which the item has a
+    grasp from the front whose fingers close horizontally (level or pitched): a pound cake
+    lying across a shelf can only be taken from above or with the fingers closing
+    vertically on its 7 cm, which puts the lower finger into the shelf; lying front to
+    back, its end is pinched from the front. All four when no heading has one."""
+    out = []
+    for yaw in SQUARE_YAWS:
+        rot = tf.rot_z(yaw)
+        for g in shape.grasps:
+            a = rot @ g.approach
+            closing = g.item_T_grasp[:3, 1]
+            if a[0] < -0.6 and abs(closing[2]) < 0.1:
+                out.append(yaw)
+                break
+    return out or list(SQUARE_YAWS)
+
+
 LANE = 0.21  # metres: the width a hand (the Panda's palm is 20.4 cm across) needs in a shelf
 NARROW_LANE = 0.10  # ... with the palm upright (fingers closing vertically): hand and wrist
 DISH_LANE = 0.11  # metres beside a dish's rim: a pitched rim pinch has half the palm there
@@ -738,6 +781,9 @@ DISH_LANE = 0.11  # metres beside a dish's rim: a pitched rim pinch has half the
 # items in front do not block that hand's lane.
 UNDER_LEVEL_HAND = 0.05
 UNDER_UPRIGHT_HAND = 0.11  # ... and under the upright palm of a vertically closing grasp
+# The item itself comes out lifted at most ``primitives.LIFT_OVER`` (6.5 cm) off the shelf:
+# what stands in front of it must be lower than this, whatever the hand passes over.
+PASS_OVER = 0.06
 
 # (y_lo, y_hi, floor): a corridor across the shelf and the height over the shelf below which
 # an item in it is no obstacle.
@@ -753,7 +799,8 @@ def hand_lanes(shape: ItemShape, y: float, hy: float) -> tuple[Lane, ...]:
     from the front has the palm across the corridor (``LANE``) when the fingers close
     horizontally, only as wide as the item and the wrist when they close vertically; lower
     items than the hand in front are passed over (the wine glass taken by its bowl over the
-    plates in front of it)."""
+    plates in front of it), if the item lifted out passes over them too (``PASS_OVER``: a
+    wine glass comes out over a plate, not over a bowl)."""
     if shape.family == "dish":
         return ((y - hy - DISH_LANE, y + hy, 0.0), (y - hy, y + hy + DISH_LANE, 0.0))
     level = upright = None
@@ -770,9 +817,9 @@ def hand_lanes(shape: ItemShape, y: float, hy: float) -> tuple[Lane, ...]:
     lanes: list[Lane] = []
     if upright is not None:
         half = max(hy, NARROW_LANE / 2)
-        lanes.append((y - half, y + half, upright))
+        lanes.append((y - half, y + half, min(upright, PASS_OVER)))
     half = max(hy, LANE / 2)
-    lanes.append((y - half, y + half, max(level or 0.0, 0.0)))
+    lanes.append((y - half, y + half, min(max(level or 0.0, 0.0), PASS_OVER)))
     return tuple(lanes)
 
 

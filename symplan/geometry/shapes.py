@@ -260,7 +260,8 @@ def item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
                  box(0.02, 0.35 * sy, 0.5 * sz, at=(sx / 2 - (sx - handle) - 0.01, 0,
                                                     bottom + sz / 2), color=color)]
         grasps = _top_axis_grasps(0.35 * sy, (-sx / 2 + handle / 2, 0, hz)) + \
-            _flat_grasps(handle, 0.35 * sy, 0.5 * sz, (-sx / 2 + handle / 2, 0, hz))
+            _flat_grasps(handle, 0.35 * sy, 0.5 * sz, (-sx / 2 + handle / 2, 0, hz)) + \
+            _handle_end_grasps(0.35 * sy, (-sx / 2 + BOX_PITCH_DEPTH, 0, hz))
     elif family == "sphere":
         r = min(0.9 * min(size), GRIPPABLE) / 2
         parts = [sphere(r, at=(0, 0, bottom + r), color=color)]
@@ -371,6 +372,16 @@ def _flat_grasps(length: float, width: float, thickness: float, center) -> list[
     return out
 
 
+def _handle_end_grasps(width: float, point) -> list[Grasp]:
+    """From the free end of a handle lying along x, pitched ``BOX_PITCH`` down, the fingers
+    closing horizontally across it: a fork taken so has its wrist low behind it, not 0.2 m
+    above (which no microwave or dishwasher level has room for), and the hand slides in
+    along the handle."""
+    c, s = math.cos(BOX_PITCH), math.sin(BOX_PITCH)
+    return _pair(point, (c, 0.0, -s), (0, 1, 0), width,
+                 f"end-p{round(math.degrees(BOX_PITCH))}")
+
+
 def _rim_grasps(radius: float, z: float, thickness: float, n: int = 8) -> list[Grasp]:
     """Horizontal approaches at the rim of a flat disc, fingers closing vertically."""
     if thickness > MAX_GRASP_WIDTH:
@@ -472,4 +483,37 @@ def _box_grasps(size: tuple[float, float, float]) -> list[Grasp]:
                 approach = [0.0, 0.0, 0.0]
                 approach[m] = -sign
                 out += _pair(point, approach, closing, size[k], f"box{k}{m}{'+-'[sign < 0]}")
+    return out + _pitched_box_grasps(size)
+
+
+BOX_PITCH = math.radians(40)  # how far below horizontal a pitched grasp of a box comes in
+BOX_PITCH_DEPTH = 0.025  # metres the closing line runs inside the top front edge
+# Boxes at most this tall get pitched grasps: a level grasp at half the height of a taller
+# one (a milk carton) has its wrist clear of the shelf already.
+PITCHED_UP_TO = 0.12
+
+
+def _pitched_box_grasps(size: tuple[float, float, float]) -> list[Grasp]:
+    """Approaches from the side pitched ``BOX_PITCH`` down at the top edge, fingers closing
+    horizontally across the box. A level grasp of a low box (a pound cake, 7 cm) has the
+    wrist below the shelf, and one from above stands the wrist 0.2 m over the box, which a
+    0.3 m level (a microwave) has no room for; pitched, the wrist leans back over the hand,
+    above the box and in front of it."""
+    out: list[Grasp] = []
+    if size[2] > PITCHED_UP_TO:
+        return out
+    c, s = math.cos(BOX_PITCH), math.sin(BOX_PITCH)
+    for k in (0, 1):
+        if size[k] > MAX_GRASP_WIDTH:
+            continue
+        m = 1 - k
+        closing = [0.0, 0.0, 0.0]
+        closing[k] = 1.0
+        for sign in (1, -1):
+            point = [0.0, 0.0, size[2] / 2 - min(BOX_PITCH_DEPTH, size[2] / 2)]
+            point[m] = sign * (size[m] / 2 - min(BOX_PITCH_DEPTH, size[m] / 2))
+            approach = [0.0, 0.0, -s]
+            approach[m] = -sign * c
+            out += _pair(point, approach, closing, size[k],
+                         f"box{k}{m}{'+-'[sign < 0]}p{round(math.degrees(BOX_PITCH))}")
     return out
