@@ -28,13 +28,14 @@ import multiprocessing
 import os
 import signal
 import threading
-import time
 import traceback
 from collections.abc import Callable
 from threading import BrokenBarrierError
 
 import numpy as np
 import torch
+
+from learned.child_processes import guard_child, stop_children
 
 RNG_BYTES = torch.get_rng_state().numel()  # the size of a CPU generator's state
 
@@ -92,16 +93,9 @@ def _child(rank: int, procs: int, buffers: torch.Tensor, barrier, errors, parent
            main: RankMain) -> None:
     # Only rank 0 decides when to stop (a Ctrl-C reaches the whole process group): the
     # children carry on until it tells them, through the step's shared sum.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    guard_child(parent)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     torch.set_num_threads(1)
-
-    def watch_parent() -> None:
-        while os.getppid() == parent:
-            time.sleep(0.5)
-        os._exit(1)
-
-    threading.Thread(target=watch_parent, daemon=True).start()
     try:
         main(ShardGroup(rank, procs, buffers, barrier))
     except BrokenBarrierError:
@@ -163,12 +157,8 @@ class TrainingProcesses:
             self._watcher.join()  # one thread polls the children at a time
         if exc_type is not None:
             self.barrier.abort()
-        for child in self.children:
-            child.join(timeout=30 if exc_type is None else 5)
-        for child in self.children:
-            if child.is_alive():
-                child.kill()
-                child.join()
+        # They stop through the barrier (done, or aborted): no SIGTERM, which they ignore.
+        stop_children(self.children, 30 if exc_type is None else 5, terminate=False)
         failure = None
         while not self.errors.empty():
             failure = failure or self.errors.get()

@@ -11,21 +11,20 @@ Forked, not spawned: the workers inherit the policy, tokenizer and env factory (
 included) without pickling them, and start in milliseconds. The parent only collects.
 Interrupts: the workers ignore SIGINT (a terminal's Ctrl-C reaches the whole process group),
 the parent turns it into KeyboardInterrupt and terminates them; a worker also dies with its
-parent (``PR_SET_PDEATHSIG`` on Linux, and a check of its parent id before each episode), so
-no worker outlives an evaluation however it ends. Nothing is written until every episode is
+parent (``learned/child_processes.py``, and a check of its parent id before each episode),
+so no worker outlives an evaluation however it ends. Nothing is written until every episode is
 in, so an interrupted evaluation leaves no partial output.
 """
 
 from __future__ import annotations
 
-import ctypes
 import multiprocessing
 import os
 import queue
-import signal
 import traceback
 from collections.abc import Callable, Iterator
 
+from learned.child_processes import guard_child, stop_children
 from symplan.errors import SymplanError, UsageError
 
 Tasks = Iterator[tuple[int, int]]
@@ -74,24 +73,12 @@ def run_workers(work: Work, todo: list[tuple[int, int]], workers: int, emit: Emi
             else:
                 raise _unpack_error(payload)
     finally:
-        _stop(procs)
+        stop_children(procs)
         results.close()
 
 
-def _stop(procs: list) -> None:
-    for p in procs:
-        if p.is_alive():
-            p.terminate()
-    for p in procs:
-        p.join(5)
-        if p.is_alive():
-            p.kill()
-            p.join()
-
-
 def _worker(work: Work, todo: list[tuple[int, int]], counter, results, parent: int) -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _die_with_parent()
+    guard_child(parent)
     import torch
 
     torch.set_num_threads(1)
@@ -113,15 +100,6 @@ def _worker(work: Work, todo: list[tuple[int, int]], counter, results, parent: i
     finally:
         results.close()
         results.join_thread()
-
-
-def _die_with_parent() -> None:
-    """Ask Linux to SIGTERM this process when its parent exits (no-op elsewhere)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, int(signal.SIGTERM))  # PR_SET_PDEATHSIG
-    except (OSError, AttributeError):
-        pass
 
 
 def _pack_error(err: BaseException) -> tuple[str, object]:
