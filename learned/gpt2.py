@@ -142,6 +142,9 @@ class TokenGraph:
 
 
 Past = list[torch.Tensor]  # per layer: keys and values side by side, [P, 2 * width]
+# Per layer, pieces of a past (rows of one Past each, in key-pool order): the key pool is
+# concatenated once from them and this forward's keys and values, not copied twice.
+PastPieces = list[list[torch.Tensor]]
 
 
 def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
@@ -152,12 +155,25 @@ def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
     return x * ((torch.rand_like(x) >= p) * (1.0 / (1.0 - p)))
 
 
+def gather(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """The rows ``x[index]`` (any shape of ``index``, flattened): ``index_select``, which on
+    CPU copies rows about twice as fast as advanced indexing does."""
+    return x.index_select(0, index.reshape(-1))
+
+
+def _key_pool(past: torch.Tensor | list[torch.Tensor], kv: torch.Tensor) -> torch.Tensor:
+    """One layer's key pool: its ``past`` (a tensor, or pieces of one) then ``kv``."""
+    pieces = [past] if isinstance(past, torch.Tensor) else past
+    return torch.cat([*pieces, kv])
+
+
 def forward(backbone: nn.Module, shape: GPT2Shape, embeds: torch.Tensor,
-            positions: torch.Tensor, graph: TokenGraph, past: Past | None = None,
+            positions: torch.Tensor, graph: TokenGraph, past: Past | PastPieces | None = None,
             keep_kv: bool = False) -> tuple[torch.Tensor, Past | None]:
     """``GPT2Model(inputs_embeds=...)`` on flat tokens ``embeds [T, d]``: the final hidden
     states ``[T, d]`` and, with ``keep_kv``, each layer's keys and values of these tokens
-    (``past`` of a later forward: the key pool is ``past`` then these tokens).
+    (``past`` of a later forward: the key pool is ``past`` then these tokens; ``past`` may also
+    give each layer's as pieces, ``PastPieces``).
 
     Dropout (embedding, residual, attention weights) follows ``backbone.training`` with the
     config's rates, as in the HF module."""
@@ -173,22 +189,22 @@ def forward(backbone: nn.Module, shape: GPT2Shape, embeds: torch.Tensor,
         kv = qkv[:, d:]
         if keep_kv:
             kept.append(kv)
-        kv_pool = torch.cat([past[layer], kv]) if past is not None else kv
+        kv_pool = _key_pool(past[layer], kv) if past is not None else kv
         outs = []
         for b in graph.blocks:
             rows, width = b.queries.shape
             if b.bias is None:  # keys are the queries: one gather
-                qb, kb, vb = qkv[b.queries.reshape(-1)].view(rows, width, 3, h, hd).permute(
+                qb, kb, vb = gather(qkv, b.queries).view(rows, width, 3, h, hd).permute(
                     2, 0, 3, 1, 4)
             else:
-                qb = qkv[b.queries.reshape(-1), :d].view(rows, width, h, hd).transpose(1, 2)
-                kb, vb = kv_pool[b.keys.reshape(-1)].view(rows, -1, 2, h, hd).permute(
+                qb = gather(qkv[:, :d], b.queries).view(rows, width, h, hd).transpose(1, 2)
+                kb, vb = gather(kv_pool, b.keys).view(rows, -1, 2, h, hd).permute(
                     2, 0, 3, 1, 4)
             ob = F.scaled_dot_product_attention(
                 qb, kb, vb, attn_mask=b.bias, is_causal=b.bias is None,
                 dropout_p=shape.attn_pdrop if training else 0.0, scale=shape.scaling(layer))
             outs.append(ob.transpose(1, 2).reshape(rows * width, d))
-        a = (outs[0] if len(outs) == 1 else torch.cat(outs))[graph.order]
+        a = gather(outs[0] if len(outs) == 1 else torch.cat(outs), graph.order)
         a = torch.addmm(attn.c_proj.bias, a, attn.c_proj.weight)
         x = x + dropout(a, shape.resid_pdrop, training)
         mlp = block.mlp

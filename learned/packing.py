@@ -178,15 +178,131 @@ def packed_forward(backbone: nn.Module, goal: torch.Tensor, goal_mask: torch.Ten
 
 
 # -- evaluation: the prefix cached across the steps of an episode ------------------------------
+def _attention_groups(queries: Sequence[int], keys: Sequence[int], block_cost: int = 4096,
+                      depth: int = 2) -> list[list[int]]:
+    """The rows of one cached step split into attention blocks, to cut padding.
+
+    A block pads every row to its widest queries and keys, and attention costs about its padded
+    area, ``rows x max queries x max keys``: a step mixes rows that start afresh (the whole
+    goal and history as queries) with rows adding a few nodes to a long cached past, so one
+    block spends about half its attention on padding. Rows are sorted by key count and cut
+    where the two sides' padded areas (plus ``block_cost``, a block's fixed cost in the same
+    units) sum least, each side again up to ``depth`` times. Which rows share a block does not
+    change any row's result."""
+    order = sorted(range(len(keys)), key=lambda i: -keys[i])
+
+    def area(rows: list[int]) -> int:
+        return len(rows) * max(queries[i] for i in rows) * keys[rows[0]] + block_cost
+
+    def split(rows: list[int], depth: int) -> list[list[int]]:
+        if depth == 0 or len(rows) < 2:
+            return [rows]
+        best, cut = area(rows), 0
+        q_after = [0] * (len(rows) + 1)  # q_after[i]: max queries of rows[i:]
+        for i in range(len(rows) - 1, -1, -1):
+            q_after[i] = max(q_after[i + 1], queries[rows[i]])
+        q_before = 0
+        for i in range(1, len(rows)):
+            q_before = max(q_before, queries[rows[i - 1]])
+            cost = (i * q_before * keys[rows[0]] + (len(rows) - i) * q_after[i]
+                    * keys[rows[i]] + 2 * block_cost)
+            if cost < best:
+                best, cut = cost, i
+        if cut == 0:
+            return [rows]
+        return split(rows[:cut], depth - 1) + split(rows[cut:], depth - 1)
+
+    return split(order, depth)
+
+
 @dataclass
 class _Entry:
+    """One slot's prefix: its first ``length`` rows of ``past`` (per layer, keys and values
+    ``[capacity, 2 * width]``) and ``hidden`` (outputs ``[capacity, d]``) are its tokens'.
+
+    The buffers grow by doubling and a step writes only its new rows in place: re-concatenating
+    the whole prefix per layer at every step cost as much as copying it, at every step."""
+
     goal_ids: tuple[int, ...]
     history_ids: tuple[int, ...]
-    past: Past  # per layer, keys and values [P, 2 * width] of the prefix
-    hidden: torch.Tensor  # [P, d] outputs of the prefix
+    past: Past
+    hidden: torch.Tensor
+    length: int = 0
+
+    def write(self, k: int, kv: Past, hidden: torch.Tensor) -> None:
+        """Keep the first ``k`` rows and append ``kv`` (per layer) and ``hidden`` after them."""
+        end = k + hidden.shape[0]
+        if end > self.hidden.shape[0]:
+            size = max(end, 2 * self.hidden.shape[0])
+            self.past = [_grown(p[:k], size) for p in self.past]
+            self.hidden = _grown(self.hidden[:k], size)
+        for buffer, new in zip(self.past, kv, strict=True):
+            buffer[k:end] = new
+        self.hidden[k:end] = hidden
+        self.length = end
+
+
+def _grown(rows: torch.Tensor, size: int) -> torch.Tensor:
+    """A ``[size, ...]`` buffer starting with ``rows``."""
+    out = rows.new_empty((size,) + rows.shape[1:])
+    out[:rows.shape[0]] = rows
+    return out
 
 
 Embed = Callable[[str, list[int]], torch.Tensor]  # (segment, token ids) -> [n, d]
+
+
+def _row_sequences(kept: torch.Tensor, fresh: torch.Tensor, count: torch.Tensor, n_past: int
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Where each row of a cached step lies in the key pool, and its new tokens' positions.
+
+    The pool is every row's kept past (``kept [R]`` rows each, row after row), then every row's
+    new prefix tokens (``fresh``), then every row's nodes (``count``). Returns ``table [R, W]``,
+    row ``r``'s sequence of pool indices (its past, its new prefix, its nodes; zero after its
+    end), and the position ids ``[n_new + n_nodes]`` of this forward's tokens, in that order.
+    Built with tensor ops: lists of ranges cost more than the attention they index."""
+    device = kept.device
+    rows = kept.shape[0]
+    past_at = kept.cumsum(0) - kept
+    fresh_at = n_past + fresh.cumsum(0) - fresh
+    n_new = int(fresh.sum())
+    node_at = n_past + n_new + count.cumsum(0) - count
+    lengths = kept + fresh + count
+    width = max(1, int(lengths.max())) if rows else 1
+    slot = torch.arange(width, device=device)[None, :]
+    k, a = kept[:, None], (kept + fresh)[:, None]
+    table = torch.where(slot < k, past_at[:, None] + slot,
+                        torch.where(slot < a, fresh_at[:, None] + slot - k,
+                                    node_at[:, None] + slot - a))
+    table = torch.where(slot < lengths[:, None], table, torch.zeros_like(table))
+    row = torch.arange(rows, device=device)
+    of_new = row.repeat_interleave(fresh)
+    of_node = row.repeat_interleave(count)
+    new_pos = torch.arange(n_new, device=device) - (fresh_at - n_past)[of_new] + kept[of_new]
+    node_pos = (torch.arange(of_node.shape[0], device=device)
+                - (node_at - n_past - n_new)[of_node] + (kept + fresh)[of_node])
+    return table, torch.cat([new_pos, node_pos])
+
+
+def _embed_rows(embed: Embed, rows: Sequence[Sequence[tuple[str, Sequence[int]]]]
+                ) -> tuple[list[torch.Tensor], list[int]]:
+    """The embeddings of each row's ``(segment, token ids)`` parts, row after row (as pieces
+    to concatenate), and each row's token count, from one ``embed`` call per segment: a call
+    per row and part cost more than the lookups it made."""
+    ids: dict[str, list[int]] = {}
+    where = []  # per non-empty part: its segment and its slice of that segment's ids
+    fresh = []
+    for parts in rows:
+        n = 0
+        for segment, part in parts:
+            if part:
+                pool = ids.setdefault(segment, [])
+                where.append((segment, len(pool), len(pool) + len(part)))
+                pool.extend(part)
+                n += len(part)
+        fresh.append(n)
+    tables = {segment: embed(segment, pool) for segment, pool in ids.items()}
+    return [tables[segment][a:b] for segment, a, b in where], fresh
 
 
 class PrefixCache:
@@ -231,50 +347,42 @@ class PrefixCache:
                 kept.append(0)
                 ids = [("goal", goal), ("history", history)]
             bases.append(entry)
-            new_parts.append([embed(seg, list(x)) for seg, x in ids if x])
-        fresh = [sum(p.shape[0] for p in parts) for parts in new_parts]
+            new_parts.append(ids)
+        prefix_new, fresh = _embed_rows(embed, new_parts)
         n_new = sum(fresh)
-        prefix_new = [p for parts in new_parts for p in parts]
         embeds = torch.cat([*prefix_new, nodes[node_mask]])
         past_rows = [i for i, k in enumerate(kept) if k]
         past = None
         if past_rows:
-            past = [torch.cat([bases[i].past[layer][:kept[i]] for i in past_rows])
+            past = [[bases[i].past[layer][:kept[i]] for i in past_rows]
                     for layer in range(shape.n_layer)]
         n_past = sum(kept)
-        # Each row's sequence in the key pool: its kept past, its new prefix tokens, its nodes.
-        sequences, positions = [], []
-        p_at, a_at, n_at = 0, n_past, n_past + n_new
-        for k, a, c in zip(kept, fresh, count, strict=True):
-            sequences.append([*range(p_at, p_at + k), *range(a_at, a_at + a),
-                              *range(n_at, n_at + c)])
-            positions.extend(range(k, k + a + c)[:a])
-            p_at, a_at, n_at = p_at + k, a_at + a, n_at + c
-        for k, a, c in zip(kept, fresh, count, strict=True):
-            positions.extend(range(k + a, k + a + c))
-        width = max(1, max(len(s) for s in sequences))
-        table = torch.tensor([s + [0] * (width - len(s)) for s in sequences], device=device)
-        lengths = torch.tensor([len(s) for s in sequences], device=device)
-        block = causal_block(table, lengths, torch.tensor(kept, device=device), n_past,
-                             embeds.dtype)
-        hidden, kv = forward(backbone, shape, embeds,
-                             torch.tensor(positions, device=device),
-                             TokenGraph.of([block], embeds.shape[0]), past, keep_kv=True)
+        kept_t, fresh_t, count_t = (torch.tensor(v, device=device) for v in (kept, fresh, count))
+        table, positions = _row_sequences(kept_t, fresh_t, count_t, n_past)
+        lengths = kept_t + fresh_t + count_t
+        blocks = []
+        for rows in _attention_groups([x + y for x, y in zip(fresh, count, strict=True)],
+                                      [x + y + z for x, y, z in zip(kept, fresh, count,
+                                                                    strict=True)]):
+            rows_t = torch.tensor(rows, device=device)
+            width = max(1, int(lengths[rows_t].max()))
+            blocks.append(causal_block(table[rows_t, :width], lengths[rows_t], kept_t[rows_t],
+                                       n_past, embeds.dtype))
+        hidden, kv = forward(backbone, shape, embeds, positions,
+                             TokenGraph.of(blocks, embeds.shape[0]), past, keep_kv=True)
         prefix_sums, a_at = [], 0
         for i, (key, goal, history) in enumerate(zip(keys, goal_ids, history_ids, strict=True)):
             k, a, base = kept[i], fresh[i], bases[i]
-            if a or base is None or k < base.hidden.shape[0] or \
-                    base.history_ids != tuple(history):
-                layers = [torch.cat([base.past[j][:k], new[a_at:a_at + a]]) if k
-                          else new[a_at:a_at + a].contiguous() for j, new in enumerate(kv)]
-                out = hidden[a_at:a_at + a]
-                entry_hidden = torch.cat([base.hidden[:k], out]) if k else out
-                self.entries[key] = _Entry(tuple(goal), tuple(history), layers, entry_hidden)
-            prefix_sums.append(self.entries[key].hidden.sum(0))
+            if base is None:
+                base = _Entry(tuple(goal), (), [new.new_empty(0, new.shape[1]) for new in kv],
+                              hidden.new_empty(0, hidden.shape[1]))
+                self.entries[key] = base
+            if a or k < base.length or base.history_ids != tuple(history):
+                base.write(k, [new[a_at:a_at + a] for new in kv], hidden[a_at:a_at + a])
+                base.history_ids = tuple(history)
+            prefix_sums.append(base.hidden[:base.length].sum(0))
             a_at += a
         node_hidden = hidden.new_zeros(nodes.shape[:2] + (hidden.shape[-1],))
         node_hidden[node_mask] = hidden[n_new:]
         total = torch.stack(prefix_sums) + node_hidden.sum(1)
-        lengths = torch.tensor([k + a + c for k, a, c in zip(kept, fresh, count, strict=True)],
-                               device=device)
         return total / lengths.clamp(min=1).unsqueeze(-1).to(total.dtype), node_hidden
