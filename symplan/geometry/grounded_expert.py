@@ -13,7 +13,10 @@ into an *exclusion*: ground operators the planner may no longer use.
 
 - A placement that found no space excludes putting that item there, with either hand or verb
   (``(putin milk_1 fridge_1 ...)``), for as long as the holder keeps everything it held then:
-  taking something out may make room.
+  taking something out may make room. One that found no motion (out of reach) is first
+  excluded for that hand only, and, if the other hand holds something, only while it does:
+  the planner then puts the other hand's item down first, or uses the other hand; a second
+  round of failures excludes the placement for either hand.
 - A grab excludes that grab with that hand (the other hand may reach), for as long as the
   holder keeps its contents: taking another item out may open the way (a second round of
   failures makes it permanent; once three items of a holder failed, nothing more is grabbed
@@ -122,11 +125,22 @@ class GeometricConstraints:
         act = parse_action(action)
         verb = act[0]
         if verb in PLACING:
-            # The item fits nowhere there, whichever hand or verb puts it.
-            holder = act[2]
+            item, holder, hand = act[1], act[2], act[3]
             contents = frozenset(state.contents(holder))
-            for v in PLACING:
-                self._add(Exclusion((v, act[1], holder), kind, reason, holder, contents))
+            if kind in EXCLUDE_KINDS or self._placement_rounds(item, holder) >= PERMANENT_AFTER:
+                # The item fits nowhere there (or no hand got it there twice), whichever hand
+                # or verb puts it.
+                for v in PLACING:
+                    self._add(Exclusion((v, item, holder), kind, reason, holder, contents))
+            else:
+                # Out of reach for this hand as the hands are loaded now: the other hand's
+                # load in the way, or this hand's side. With the other hand emptied first
+                # (``plan_around`` does that), or from the other hand, it may reach.
+                other = frozenset(i for h, i in state.held().items() if h != hand)
+                loads = frozenset(state.held().values()) if other else frozenset()
+                for v in PLACING:
+                    self._add(Exclusion((v, item, holder, hand), kind, reason, holder,
+                                        contents, holding=loads))
         elif verb == "walk" and kind == "carry" and state.held():
             # What is in hand cannot be carried as it is held: no walk from here will do until
             # it is put down (and grasped anew), whatever the destination.
@@ -157,6 +171,14 @@ class GeometricConstraints:
             # came back from another stance, may still work.
             self._add(Exclusion(act, kind, reason))
         return "exclude"
+
+    def _placement_rounds(self, item: str, holder: str) -> int:
+        """Rounds of tries (a try and its retries) that placing ``item`` in ``holder`` has
+        failed, with either hand or verb."""
+        tries = sum(n for a, n in self.attempts.items()
+                    if parse_action(a)[:1] in (("putin",), ("putback",))
+                    and parse_action(a)[1:3] == (item, holder))
+        return tries // (self.retries + 1)
 
     def _add(self, exclusion: Exclusion) -> None:
         self.exclusions = [e for e in self.exclusions if e.pattern != exclusion.pattern]
@@ -195,11 +217,13 @@ class RecoveryPlan:
 
     plan: list[str]
     clears: tuple[str, str] | None = None  # (item, holder)
-    puts_down: str | None = None  # an item that cannot be carried as it is held
+    puts_down: str | None = None  # an item put down first: it cannot be carried as held,
+    frees_hand: bool = False  # ... or (True) it loads the hand a placement needs free
 
     def describe(self) -> str:
         if self.puts_down:
-            return f"put {self.puts_down} down to grasp it anew ({len(self.plan)} actions)"
+            why = "free a hand" if self.frees_hand else "grasp it anew"
+            return f"put {self.puts_down} down to {why} ({len(self.plan)} actions)"
         if self.clears:
             return f"clear {self.clears[1]}: take {self.clears[0]} out ({len(self.plan)} actions)"
         return f"{len(self.plan)} actions"
@@ -224,18 +248,23 @@ def plan_around(world: HouseholdWorld, state: WorldState, goal: Goal,
     if world.is_goal(state, goal):
         return RecoveryPlan([])
     constraints.update(state)
-    carrying = [e for e in constraints.active(state) if e.holding]
-    if carrying:
-        # Nothing can be carried away from here as held: put it down first (in the place the
-        # agent is at), then plan again with a fresh grasp.
+    loaded = [e for e in constraints.active(state) if e.holding]
+    if loaded:
+        # Excluded only as the hands are loaded now: what is in hand cannot be carried away
+        # from here as held, or a placement did not reach past the other hand's load. Put an
+        # item down first (the one carried, or the other hand's), then plan again.
+        exclusion = loaded[0]
+        placing = exclusion.pattern[0] in PLACING
+        down_first = exclusion.holding - {exclusion.pattern[1]} if placing else \
+            exclusion.holding
         full = world.to_problem(state, goal, prune=False)
         held = {i: h for h, i in state.held().items()}
-        for item in sorted(carrying[0].holding):
+        for item in sorted(down_first):
             down = replace(full, goal=(Literal(Atom("holding", (held[item], item)),
                                                positive=False),))
             plan = solve(ground(down))
             if plan:
-                return RecoveryPlan(plan, puts_down=item)
+                return RecoveryPlan(plan, puts_down=item, frees_hand=placing)
         return None
     for prune in (True, False):
         plan = solve(ground(world.to_problem(state, goal, prune=prune)))

@@ -254,3 +254,52 @@ def test_a_holder_whose_items_are_all_out_of_reach_is_given_up():
     constraints.record(f"(grab {items[2]} fridge_1 left)", "unreachable", "no IK", state)
     assert not constraints.allows(f"(grab {items[3 % len(items)]} fridge_1 right)", state)
     assert constraints.allows("(grab apple_2 kitchentable_1 right)", state)
+
+
+def test_an_unreachable_placement_is_tried_with_the_other_hand_before_it_is_given_up():
+    world, state, goal, plan = _oracle()
+    place = next(a for a in plan if a.startswith("(putback milk_1"))
+    hand = place.split()[-1].rstrip(")")
+    other = {"left": "right", "right": "left"}[hand]
+    executor = ScriptedExecutor(world, {place: ["unreachable"] * 2})
+    run = solve_grounded(world, state, goal, plan, executor)
+    assert run.success and run.replans == 1 and executor.attempts.count(place) == 2
+    # only this hand is excluded: the milk goes onto the table from the other hand
+    assert [str(e) for e in run.constraints.exclusions] == [
+        f"(putin milk_1 kitchentable_1 {hand} ...)", f"(putback milk_1 kitchentable_1 {hand} ...)"]
+    assert run.constraints.allows(f"(putback milk_1 kitchentable_1 {other})", state)
+    assert place not in run.executed  # the other hand, or another milk
+    replay_plan(world, state, goal, run.executed)
+    # a second round of failures, with the other hand too, excludes the placement for both
+    constraints = run.constraints
+    for _ in range(2):
+        constraints.record(f"(putback milk_1 kitchentable_1 {other})", "unreachable", "no IK",
+                           state)
+    assert not constraints.allows("(putin milk_1 kitchentable_1 left)", state)
+    assert not constraints.allows("(putback milk_1 kitchentable_1 right)", state)
+
+
+def test_an_unreachable_placement_with_the_other_hand_loaded_puts_that_load_down_first():
+    from symplan.world import TaskSampler
+    from symplan.world.expert import oracle_plan
+
+    sampler = TaskSampler()  # a normal-split task of benchmarks/grounded_execution.py
+    task = sampler.task_for("normal", 3, 1004097)
+    world, state, goal = sampler.initial_state(task)
+    plan = oracle_plan(world, state, goal).plan
+    place = "(putin cupcake_3 microwave_1 right)"  # plate_1 in the left hand then
+    assert place in plan
+    executor = ScriptedExecutor(world, {place: ["unreachable"] * 2})
+    replans = []  # what each recovery was when it was made (its plan is then carried out)
+    run = solve_grounded(world, state, goal, plan, executor, on_replan=lambda r: replans.append(
+        (r.puts_down, r.describe(), list(r.plan))))
+    assert run.success and len(replans) == 2
+    assert replans[0][0] == "plate_1" and "free a hand" in replans[0][1]
+    # the same hand again, once the other one is free
+    k = run.executed.index(place)
+    after = state
+    for action in run.executed[:k]:
+        after = world.apply(after, action)
+    assert after.held() == {"right": "cupcake_3"}
+    assert executor.attempts.count(place) == 3
+    replay_plan(world, state, goal, run.executed)
