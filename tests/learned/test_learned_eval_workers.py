@@ -104,6 +104,17 @@ def test_a_failing_worker_is_reported_and_an_interrupt_leaves_no_process(toy_set
 
     tokenizer = toy_setup[2]
     policy = _lid(toy_setup)
+    # Child processes of this thread (Linux): earlier tests of the session may have left
+    # some of their own (a Ray node, say); none may be added by the evaluations below.
+    children = f"/proc/{os.getpid()}/task/{os.getpid()}/children"
+
+    def child_pids() -> set[str]:
+        if not os.path.exists(children):
+            return set()
+        with open(children) as f:
+            return set(f.read().split())
+
+    before = child_pids()
     with pytest.raises(RuntimeError, match="the env broke"):
         rollout(policy, tokenizer, _Boom, "normal", 4, [0], limit=10, workers=2)
     assert multiprocessing.active_children() == []
@@ -119,10 +130,7 @@ def test_a_failing_worker_is_reported_and_an_interrupt_leaves_no_process(toy_set
         rollout(policy, tokenizer, toyworld.ToyEnv, "normal", 8, [0], limit=10, workers=2,
                 progress=interrupt)
     assert multiprocessing.active_children() == []
-    children = f"/proc/{os.getpid()}/task/{os.getpid()}/children"
-    if os.path.exists(children):
-        with open(children) as f:
-            assert f.read().split() == []
+    assert child_pids() <= before
 
 
 def test_evaluate_run_with_workers_writes_the_same_files(tmp_path, toy_setup):
