@@ -175,9 +175,9 @@ class GeometricConstraints:
     def _placement_rounds(self, item: str, holder: str) -> int:
         """Rounds of tries (a try and its retries) that placing ``item`` in ``holder`` has
         failed, with either hand or verb."""
-        tries = sum(n for a, n in self.attempts.items()
-                    if parse_action(a)[:1] in (("putin",), ("putback",))
-                    and parse_action(a)[1:3] == (item, holder))
+        placements = ((parse_action(a), n) for a, n in self.attempts.items())
+        tries = sum(n for act, n in placements
+                    if act[0] in PLACING and tuple(act[1:3]) == (item, holder))
         return tries // (self.retries + 1)
 
     def _add(self, exclusion: Exclusion) -> None:
