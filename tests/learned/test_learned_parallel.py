@@ -9,6 +9,7 @@ import multiprocessing
 import numpy as np
 import pytest
 import toyworld
+from run_files import checkpoint_weights, log_rows
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
@@ -35,16 +36,6 @@ def _config(data, out, **kw):
                 "batch_size": 8, "max_steps": 6, "warmup_steps": 2, "log_every": 1,
                 "checkpoint_every": 4, "window_rows": 16, "tensorboard": False, **PACKED}
     return TrainConfig(**{**settings, **kw})
-
-
-def _state(run):
-    return torch.load(run / "checkpoint.pt", weights_only=False)["model"]
-
-
-def _log(run):
-    with (run / "log.csv").open() as f:
-        return [{k: v for k, v in r.items() if k not in ("samples_per_s", "elapsed_s")}
-                for r in csv.DictReader(f)]
 
 
 def test_shares_balance_the_work_and_add_up_to_the_batch(small_data, toy_setup):
@@ -87,14 +78,14 @@ def test_two_processes_take_the_one_process_update(tmp_path, small_data, monkeyp
     one = train(_config(small_data, tmp_path / "one"))
     two = train(_config(small_data, tmp_path / "two", procs=2))
     assert one.step == two.step == 6 and one.samples_run == two.samples_run > 6 * 4
-    a, b = _state(tmp_path / "one"), _state(tmp_path / "two")
+    a, b = checkpoint_weights(tmp_path / "one"), checkpoint_weights(tmp_path / "two")
     for k in a:
         if k == "heads.key.bias":
             # Its exact gradient is 0 (a shift of every node's score), so AdamW normalises
             # rounding noise into full-size steps of either sign: not comparable.
             continue
         assert torch.allclose(a[k], b[k], rtol=0, atol=2e-6), k
-    for r1, r2 in zip(_log(tmp_path / "one"), _log(tmp_path / "two"), strict=True):
+    for r1, r2 in zip(log_rows(tmp_path / "one"), log_rows(tmp_path / "two"), strict=True):
         assert r1["step"] == r2["step"]
         for k in ("loss", "verb_loss", "object1_loss", "verb_acc", "object_acc"):
             assert float(r1[k]) == pytest.approx(float(r2[k]), rel=1e-5, abs=1e-6), k
@@ -121,10 +112,10 @@ def test_parallel_resume_gives_the_same_result_as_an_uninterrupted_run(tmp_path,
     resumed = train(_config(small_data, tmp_path / "cut", procs=2, max_steps=10, workers=1),
                     resume=True)
     assert whole.status == resumed.status == "finished" and resumed.step == 10
-    a, b = _state(tmp_path / "whole"), _state(tmp_path / "cut")
+    a, b = checkpoint_weights(tmp_path / "whole"), checkpoint_weights(tmp_path / "cut")
     for k in a:
         assert torch.equal(a[k], b[k]), k
-    assert _log(tmp_path / "whole") == _log(tmp_path / "cut")
+    assert log_rows(tmp_path / "whole") == log_rows(tmp_path / "cut")
     assert (tmp_path / "cut" / "policy" / "model.safetensors").is_file()
 
 

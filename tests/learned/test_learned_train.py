@@ -7,6 +7,7 @@ import json
 
 import pytest
 import toyworld
+from run_files import checkpoint_weights, log_rows
 
 torch = pytest.importorskip("torch")
 pytest.importorskip("transformers")
@@ -46,16 +47,6 @@ def test_short_training_lowers_the_loss_and_beats_a_random_policy(tmp_path, toy_
     assert scores["policy"] >= 0.25, scores
 
 
-def _state(run):
-    return torch.load(run / "checkpoint.pt", weights_only=False)["model"]
-
-
-def _log_rows(run):
-    with (run / "log.csv").open() as f:
-        return [{k: v for k, v in r.items() if k not in ("samples_per_s", "elapsed_s")}
-                for r in csv.DictReader(f)]
-
-
 # Shuffled steps, and batches of episode runs whose shared prefix GPT-2 computes once.
 @pytest.mark.parametrize("packing", [{}, {"episode_chunk": 3, "features": FeatureConfig(
     history_mode="blocks", history_window=6)}], ids=["steps", "episode-runs"])
@@ -80,13 +71,13 @@ def test_resume_gives_the_same_result_as_an_uninterrupted_run(tmp_path, packing)
     (tmp_path / "first").rename(tmp_path / "cut")  # a run directory may move between sessions
     resumed = train(config(tmp_path / "cut"), resume=True)
     assert whole.status == resumed.status == "finished" and resumed.step == 12
-    a, b = _state(tmp_path / "whole"), _state(tmp_path / "cut")
+    a, b = checkpoint_weights(tmp_path / "whole"), checkpoint_weights(tmp_path / "cut")
     assert a.keys() == b.keys()
     for k in a:
         assert torch.equal(a[k], b[k]), k
-    assert _log_rows(tmp_path / "whole") == _log_rows(tmp_path / "cut")
+    assert log_rows(tmp_path / "whole") == log_rows(tmp_path / "cut")
     # The run crossed an epoch boundary (the toy set has fewer than 12 batches).
-    assert {"0", "1"} <= {r["epoch"] for r in _log_rows(tmp_path / "whole")}
+    assert {"0", "1"} <= {r["epoch"] for r in log_rows(tmp_path / "whole")}
     # A resume with different settings is refused rather than silently mixed.
     from symplan.errors import InputError
 
