@@ -25,9 +25,12 @@ class _Script:
         self.plan: list[GroundAction] = []
         self.budget = budget  # the most actions wanted; one more raises _TooLong
 
-    def do(self, action: tuple[str, ...]) -> None:
+    def _check_budget(self) -> None:
         if self.budget is not None and len(self.plan) >= self.budget:
             raise _TooLong
+
+    def do(self, action: tuple[str, ...]) -> None:
+        self._check_budget()
         full = self.world.complete(self.state, action)
         self.state = self.world.apply(self.state, full)
         self.plan.append(full)
@@ -108,8 +111,7 @@ class _Sketch(_Script):
         self.state = _Light(state)
 
     def do(self, action: tuple[str, ...]) -> None:
-        if self.budget is not None and len(self.plan) >= self.budget:
-            raise _TooLong
+        self._check_budget()
         s, verb, args = self.state, action[0], action[1:]
         if verb == "walk":
             s.place = args[0]
