@@ -8,7 +8,9 @@ Reading order of ``encode``, one decision step:
    ++ MLP(centre, offset to agent, size), projected to the LM width;
 3. ``[goal | history | nodes]``, packed without padding gaps, as ``inputs_embeds`` (with an
    attention mask) through the LM;
-4. masked mean pooling over every real position -> the context vector;
+4. masked mean pooling -> the context vector: over every real position (``pooling="mean"``,
+   LID's reading) or over the observation nodes' outputs only (``pooling="observation"``, see
+   ``LIDConfig.pooling`` for why a causal backbone needs it);
 5. verb head on the context; object heads attend from the context over the LM outputs at the node
    positions, invisible nodes masked out (``learned/heads.py``).
 
@@ -23,6 +25,7 @@ same. Any other model keeps the Hugging Face forward.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -46,6 +49,38 @@ class LIDConfig:
     random_string_seed: int | None = None  # set: permute the token vocabulary with this seed
     state_width: int = 128
     position_width: int = 128
+    # Which outputs the context vector averages. "mean": every real position, as LID describes
+    # it (and what a policy saved before this field existed was trained with). "observation":
+    # the node outputs only. In a causal LM (GPT-2) a goal or history token cannot attend to
+    # what comes after it, so its output is the same at every step of an episode (goal) or of
+    # a history block: those positions are most of the sequence, and their mean drowns what
+    # changes between steps. Only the node outputs, the last segment, have read the goal, the
+    # history and the observation; averaging them is still masked mean pooling, over the
+    # positions that carry the step (docs/learned.md has the measurements).
+    pooling: str = "mean"
+    # Bidirectional transformer layers over the LM's node outputs, before the heads (0: none,
+    # what a policy saved before this field existed has). The household lists rooms, then
+    # furniture, then items; in a causal LM a piece of furniture therefore cannot attend to
+    # the items on or in it, so the key the object head scores for "walk to the counter"
+    # cannot say what lies on the counter. One such layer lets every node read every other.
+    node_layers: int = 0
+
+    def __post_init__(self) -> None:
+        if self.pooling not in POOLING:
+            raise InputError(f"unknown LID pooling {self.pooling!r}; expected one of "
+                             f"{', '.join(POOLING)}")
+        if self.node_layers < 0:
+            raise InputError(f"node_layers must be 0 or more, found {self.node_layers}")
+
+
+POOLING = ("mean", "observation")
+
+
+def _without_key_bias_grad(grad: torch.Tensor, width: int) -> torch.Tensor:
+    """The gradient of an attention ``in_proj_bias`` (query, key, value) with the key part 0."""
+    grad = grad.clone()
+    grad[width:2 * width] = 0.0
+    return grad
 
 
 def max_positions(model: nn.Module) -> int | None:
@@ -77,6 +112,17 @@ class LIDPolicy(Policy):
             learned=config.learned_encodings, random_string_seed=config.random_string_seed,
             state_width=config.state_width, position_width=config.position_width)
         self.heads = self.make_heads(width, width)
+        # Made after the heads, so that the other weights are initialised as without it.
+        self.node_layers = nn.ModuleList(
+            nn.TransformerEncoderLayer(width, max(1, width // 64), 2 * width, dropout=0.0,
+                                       activation="gelu", batch_first=True, norm_first=True)
+            for _ in range(config.node_layers))
+        for layer in self.node_layers:
+            # The key bias adds the same amount to every score of a query, which the softmax
+            # ignores: its exact gradient is zero, and AdamW would turn rounding noise in it
+            # into full-size steps (runs with different --procs would then drift apart).
+            layer.self_attn.in_proj_bias.register_hook(
+                functools.partial(_without_key_bias_grad, width=width))
         # The compact GPT-2 forward; False forces the Hugging Face one (the tests compare them).
         self.compact = is_causal(backbone)
 
@@ -103,8 +149,9 @@ class LIDPolicy(Policy):
         if self.compact:
             # Steps sharing goal and history (a packed batch) compute that prefix once.
             hist = (history, batch.history_mask) if self.features.use_history else (None, None)
-            return packed_forward(self.backbone, goal, batch.goal_mask, *hist, nodes,
-                                  batch.node_mask, batch.layout)
+            context, node_hidden = packed_forward(self.backbone, goal, batch.goal_mask, *hist,
+                                                  nodes, batch.node_mask, batch.layout)
+            return self._readout(context, node_hidden, batch)
         segments = [goal, nodes]
         masks = [batch.goal_mask, batch.node_mask]
         if self.features.use_history:
@@ -112,8 +159,24 @@ class LIDPolicy(Policy):
             masks.insert(1, batch.history_mask)
         inputs, mask, positions = pack_segments(segments, masks)
         hidden = self.backbone(inputs_embeds=inputs, attention_mask=mask.long()).last_hidden_state
-        context = masked_mean(hidden, mask, dim=1)
-        return context, gather_positions(hidden, positions[-1])
+        node_hidden = gather_positions(hidden, positions[-1])
+        return self._readout(masked_mean(hidden, mask, dim=1), node_hidden, batch)
+
+    def _readout(self, mean: torch.Tensor, node_hidden: torch.Tensor, batch: Batch
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(context, node features)`` from the LM's mean over every position and its node
+        outputs, as ``config.pooling`` and ``config.node_layers`` say."""
+        if self.node_layers:
+            mask = batch.node_mask
+            # A row without a visible node attends to its (zero) first slot, not to nothing.
+            ignore = ~(mask | ~mask.any(1, keepdim=True) & (torch.arange(
+                mask.shape[1], device=mask.device) == 0))
+            for layer in self.node_layers:
+                node_hidden = layer(node_hidden, src_key_padding_mask=ignore)
+            node_hidden = node_hidden.masked_fill(~mask.unsqueeze(-1), 0.0)
+        if self.config.pooling == "observation":
+            return masked_mean(node_hidden, batch.node_mask, dim=1), node_hidden
+        return mean, node_hidden
 
     def new_cache(self) -> PrefixCache | None:
         return PrefixCache() if self.compact else None
@@ -137,4 +200,6 @@ class LIDPolicy(Policy):
         else:
             histories = [[] for _ in goals]
         nodes = self.encoder.encode_nodes(batch, table)
-        return cache.step(self.backbone, keys, goals, histories, embed, nodes, batch.node_mask)
+        context, node_hidden = cache.step(self.backbone, keys, goals, histories, embed, nodes,
+                                          batch.node_mask)
+        return self._readout(context, node_hidden, batch)

@@ -183,6 +183,11 @@ def load_policy(directory: str | Path) -> tuple[Policy, Any]:
     vocab = Vocab.from_json(meta["vocab"])
     features = FeatureConfig.from_json(meta["features"])
     policy = cls.build_for_loading(config, vocab, features, directory)
-    load_model(policy, str(directory / "model.safetensors"))
+    weights = directory / "model.safetensors"
+    try:
+        load_model(policy, str(weights))
+    except RuntimeError as err:  # missing or unexpected tensors: another architecture's weights
+        raise InputError(f"the weights do not fit the architecture policy.json describes "
+                         f"(saved by another version?): {err}", str(weights)) from None
     tokenizer = AutoTokenizer.from_pretrained(str(directory / "tokenizer"))
     return policy.eval(), tokenizer

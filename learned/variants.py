@@ -39,8 +39,15 @@ class Variant:
     default_lr: float = 1e-4
 
 
+# Every LID variant reads its context from the node outputs and lets the nodes attend to one
+# another before the heads (``LIDConfig.pooling``/``node_layers``; docs/learned.md has the
+# measurements): with LID's plain mean over every position, a causal scratch GPT-2 stayed at
+# the majority verb on household data.
+LID_READOUT = {"pooling": "observation", "node_layers": 1}
+
+
 def _lid(init: str = "pretrained", history: bool = True, **settings) -> Variant:
-    return Variant("lid", {"init": init, **settings}, use_history=history)
+    return Variant("lid", {"init": init, **LID_READOUT, **settings}, use_history=history)
 
 
 VARIANTS: dict[str, Variant] = {
