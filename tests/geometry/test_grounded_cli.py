@@ -90,12 +90,13 @@ def test_cli_replans_after_no_space_and_writes_the_plan_carried_out(tmp_path, ca
     out = capsys.readouterr().out
     assert code == 0, out
     assert "FAILED  (putback milk_1 kitchentable_1 left)  no_space" in out
-    assert "replanning around it" in out and "  replanned: 4 actions" in out
+    # no milk fits on the table as it is: an item the goal does not need comes off first
+    assert "replanning around it" in out and "  replanned: clear kitchentable_1: take " in out
     carried = parse_plan_file(plan_file)
     world, state, goal, plan = _oracle()
-    assert carried[: len(plan) - 1] == list(plan[:-1]) and carried[-1].startswith(
-        "(putback milk_")
-    assert "(putback milk_1 kitchentable_1 left)" not in carried
+    assert carried[: len(plan) - 1] == list(plan[:-1])
+    assert carried[len(plan) - 1].startswith("(grab ") and "kitchentable_1" in carried[-2]
+    assert carried[-1] == "(putback milk_1 kitchentable_1 left)"
     replay_plan(world, state, goal, carried)
 
 
@@ -112,22 +113,28 @@ def test_ground_needs_the_household_domain(capsys):
     assert main(["solve", "blocks", "x.pddl", "--ground"]) == 36
 
 
-def test_no_space_on_the_destination_is_recovered_with_another_item():
+def test_no_space_on_the_destination_is_recovered_by_clearing_it():
     world, state, goal, plan = _oracle()
     place = next(a for a in plan if a.startswith("(putback milk_1"))
     executor = ScriptedExecutor(world, {place: ["no_space"]})
-    decisions = []
+    decisions, recoveries = [], []
     run = solve_grounded(world, state, goal, plan, executor,
-                         on_step=lambda s, d: decisions.append((s.action, d)))
-    assert run.success and run.stop_reason == "success" and run.replans == 1
+                         on_step=lambda s, d: decisions.append((s.action, d)),
+                         on_replan=recoveries.append)
+    assert run.success and run.stop_reason == "success" and run.replans == 2
     assert (place, "exclude") in decisions
-    assert place not in run.executed  # never tried again once the table is full for milk_1
+    # no_space holds for every milk (they share milk_1's shape): no other milk is fetched
+    milks = [i for i, c in state.items if c == "milk"]
+    assert len(milks) > 1
+    assert {str(e) for e in run.constraints.exclusions} == {
+        f"({verb} {m} kitchentable_1 ...)" for m in milks for verb in ("putin", "putback")}
+    # the table is cleared of an item the goal does not need, then milk_1 goes on it
+    item, holder = recoveries[0].clears
+    assert holder == "kitchentable_1" and not item.startswith("milk_")
+    assert run.executed[-2:] == [recoveries[0].plan[-1], place] and place in run.executed
+    assert run.constraints.active(run.final_state) == []
     assert world.is_goal(run.final_state, goal)
     replay_plan(world, state, goal, run.executed)
-    # milk_1 stays in hand; another milk goes onto the table
-    assert "milk_1" in run.final_state.held().values()
-    assert [str(e) for e in run.constraints.exclusions] == [
-        "(putin milk_1 kitchentable_1 ...)", "(putback milk_1 kitchentable_1 ...)"]
 
 
 def test_unreachable_is_retried_once_then_avoided():
@@ -139,7 +146,11 @@ def test_unreachable_is_retried_once_then_avoided():
     twice = solve_grounded(world, state, goal, plan, executor)
     assert twice.success and twice.replans == 1
     assert executor.attempts.count(grab) == 2
-    assert grab not in twice.executed  # the other hand, or another milk
+    assert grab not in twice.executed
+    # with both hands free the other hand fares no better: another milk is taken
+    other = grab.replace(" left)", " right)")
+    assert other != grab and other not in executor.attempts
+    assert not twice.constraints.allows(other)
     replay_plan(world, state, goal, twice.executed)
 
 
@@ -233,11 +244,11 @@ def test_cli_json_carries_the_grounded_run(capsys, monkeypatch):
     assert code == 0
     data = json.loads(captured.out)  # JSON alone on stdout, the report on stderr
     grounded = data["grounded"]
-    assert grounded["success"] and grounded["replans"] == 1 and grounded["failures"] == 1
+    assert grounded["success"] and grounded["replans"] == 2 and grounded["failures"] == 1
     assert [s["kind"] for s in grounded["steps"] if not s["ok"]] == ["no_space"]
-    assert grounded["exclusions"] == ["(putin milk_1 kitchentable_1 ...)",
-                                      "(putback milk_1 kitchentable_1 ...)"]
-    assert len(grounded["executed_plan"]) == len(data["plan"]) + 3
+    assert grounded["exclusions"][:2] == ["(putin milk_1 kitchentable_1 ...)",
+                                          "(putback milk_1 kitchentable_1 ...)"]
+    assert len(grounded["executed_plan"]) == len(data["plan"]) + 1  # an item taken off
     assert "FAILED" in captured.err
 
 
@@ -303,3 +314,42 @@ def test_an_unreachable_placement_with_the_other_hand_loaded_puts_that_load_down
     assert after.held() == {"right": "cupcake_3"}
     assert executor.attempts.count(place) == 3
     replay_plan(world, state, goal, run.executed)
+
+
+def test_the_other_hand_is_the_last_resort_for_a_grab_that_failed():
+    from symplan.geometry.grounded_expert import Exclusion
+
+    world, state, goal, plan = _oracle()
+    for action in plan[:3]:  # at the open fridge, both hands free
+        state = world.apply(state, action)
+    constraints = GeometricConstraints(retries=0)
+    constraints.record("(grab milk_1 fridge_1 left)", "unreachable", "no IK", state)
+    assert not constraints.allows("(grab milk_1 fridge_1 right)", state)  # another milk first
+    recovery = plan_around(world, state, goal, constraints)
+    assert recovery is not None and "(grab milk_1 fridge_1" not in " ".join(recovery.plan)
+    # no other milk can be had: then milk_1 with the other hand, before clearing anything
+    milks = [i for i, c in state.items if c == "milk" and i != "milk_1"]
+    constraints.exclusions += [Exclusion(("grab", m), "unreachable", "test") for m in milks]
+    recovery = plan_around(world, state, goal, constraints)
+    assert recovery is not None and recovery.clears is None
+    assert recovery.plan[0] == "(grab milk_1 fridge_1 right)"
+    assert constraints.allows("(grab milk_1 fridge_1 right)", state, soft=False)
+
+
+def test_the_item_in_the_way_of_a_failed_grab_is_cleared_first():
+    from symplan.geometry.grounded_expert import Exclusion
+
+    world, state, goal, plan = _oracle()
+    for action in plan[:3]:  # at the open fridge, both hands free
+        state = world.apply(state, action)
+    constraints = GeometricConstraints(retries=0)
+    for hand in ("left", "right"):
+        constraints.record(f"(grab milk_1 fridge_1 {hand})", "unreachable", "no IK", state)
+    milks = [i for i, c in state.items if c == "milk" and i != "milk_1"]
+    constraints.exclusions += [Exclusion(("grab", m), "unreachable", "test") for m in milks]
+    others = [i for i in state.contents("fridge_1") if not i.startswith("milk_")]
+    blocker = others[-1]  # last in id order: cleared first only because it is in the way
+    assert blocker != others[0]
+    constraints.blockers["milk_1"] = [blocker]
+    recovery = plan_around(world, state, goal, constraints)
+    assert recovery is not None and recovery.clears == (blocker, "fridge_1")
