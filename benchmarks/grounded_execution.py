@@ -69,17 +69,27 @@ def distinct_reasons(reasons: list[str]) -> list[tuple[str, int]]:
     return collections.Counter(folded).most_common()
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def add_task_arguments(ap: argparse.ArgumentParser) -> None:
+    """The options that choose the benchmark's tasks (shared with grounded_recovery.py)."""
     ap.add_argument("--tasks", type=int, default=21)
     ap.add_argument("--scenes", default="1,2,3")
     ap.add_argument("--split", default="normal")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--details", action="store_true", help="one row per task")
-    args = ap.parse_args(argv)
+
+
+def tasks_from_arguments(args: argparse.Namespace):
+    """The sampler and the tasks ``add_task_arguments``' options name."""
     scenes = [int(s) for s in args.scenes.split(",")]
     sampler = TaskSampler()
-    tasks = sample_tasks(sampler, args.split, scenes, args.tasks, args.seed)
+    return sampler, sample_tasks(sampler, args.split, scenes, args.tasks, args.seed)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    add_task_arguments(ap)
+    ap.add_argument("--details", action="store_true", help="one row per task")
+    args = ap.parse_args(argv)
+    sampler, tasks = tasks_from_arguments(args)
 
     done = plans = actions = 0
     walls, cpus = [], []

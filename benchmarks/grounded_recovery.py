@@ -30,7 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from grounded_execution import sample_tasks  # noqa: E402
+from grounded_execution import add_task_arguments, tasks_from_arguments  # noqa: E402
 
 from symplan.geometry.executor import GroundedExecutor  # noqa: E402
 from symplan.geometry.grounded_expert import solve_grounded  # noqa: E402
@@ -75,17 +75,12 @@ def verb(action: str) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--tasks", type=int, default=21)
-    ap.add_argument("--scenes", default="1,2,3")
-    ap.add_argument("--split", default="normal")
-    ap.add_argument("--seed", type=int, default=0)
+    add_task_arguments(ap)
     ap.add_argument("--max-replans", type=int, default=10)
     ap.add_argument("--only", default="", help="task numbers to run (0-based), e.g. 3,5")
     ap.add_argument("--verbose", action="store_true", help="print failures and replans")
     args = ap.parse_args(argv)
-    scenes = [int(s) for s in args.scenes.split(",")]
-    sampler = TaskSampler()
-    tasks = sample_tasks(sampler, args.split, scenes, args.tasks, args.seed)
+    sampler, tasks = tasks_from_arguments(args)
     only = {int(k) for k in args.only.split(",") if k.strip()}
 
     print("| # | scene | seed | oracle | first failure | failures | replans | actions | CPU s | "
