@@ -318,7 +318,8 @@ class RecoveryPlan:
 
 def plan_around(world: HouseholdWorld, state: WorldState, goal: Goal,
                 constraints: GeometricConstraints, planner: str = "regression",
-                time_limit: float | None = 30.0, **planner_options) -> RecoveryPlan | None:
+                time_limit: float | None = 30.0, context: PlanningContext | None = None,
+                **planner_options) -> RecoveryPlan | None:
     """A plan from ``state`` for ``goal`` that uses no excluded operator; None if none exists.
 
     Planned as the oracle plans (a few goal units at a time) first, then the pruned problem
@@ -327,9 +328,10 @@ def plan_around(world: HouseholdWorld, state: WorldState, goal: Goal,
     them; then, if a full holder (or one whose item could not be grasped) blocks the goal, a
     plan that takes one of its other items out. An item in hand that cannot be carried is
     put down first. Once ``constraints`` are ``closing``, the plan closes what it leaves open
-    (``close_behind``).
+    (``close_behind``). ``context``: the layout's planning context for the chunked plans
+    (keep one across the replans of a run: it grounds the layout once).
     """
-    recovery = _plan_around(world, state, goal, constraints, planner, time_limit,
+    recovery = _plan_around(world, state, goal, constraints, planner, time_limit, context,
                             **planner_options)
     if recovery is not None and constraints.closing:
         recovery.plan = close_behind(world, state, recovery.plan, constraints)
@@ -383,7 +385,8 @@ def close_behind(world: HouseholdWorld, state: WorldState, plan: Sequence[str],
 
 def _plan_around(world: HouseholdWorld, state: WorldState, goal: Goal,
                  constraints: GeometricConstraints, planner: str = "regression",
-                 time_limit: float | None = 30.0, **planner_options) -> RecoveryPlan | None:
+                 time_limit: float | None = 30.0, context: PlanningContext | None = None,
+                 **planner_options) -> RecoveryPlan | None:
     search = get_planner(planner, **planner_options)
 
     def solve(task: Task, soft: bool = True) -> list[str] | None:
@@ -413,7 +416,7 @@ def _plan_around(world: HouseholdWorld, state: WorldState, goal: Goal,
                     plan += _then_place(world, state, plan, exclusion)
                 return RecoveryPlan(plan, puts_down=item, frees_hand=placing)
         return None
-    context = ExpertConfig(planner=planner).context(world)
+    context = context or ExpertConfig(planner=planner).context(world)
     for soft in (True, False):
         if not soft and not any(e.soft for e in constraints.active(state)):
             break
@@ -517,6 +520,7 @@ def solve_grounded(world: HouseholdWorld, state: WorldState, goal: Goal, plan: S
     """
     t0 = time.perf_counter()
     constraints = GeometricConstraints(retries, openable=openables(world))
+    context = ExpertConfig(planner=planner).context(world)  # one grounding for every replan
     todo = list(plan)
     steps, executed = [], []
     replans = 0
@@ -531,7 +535,7 @@ def solve_grounded(world: HouseholdWorld, state: WorldState, goal: Goal, plan: S
                 break
             replans += 1
             recovery = plan_around(world, state, goal, constraints, planner, time_limit,
-                                   **planner_options)
+                                   context, **planner_options)
             if on_replan is not None:
                 on_replan(recovery)
             if recovery is None or not recovery.plan:
