@@ -23,6 +23,8 @@ place that knows it.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -257,7 +259,7 @@ class ParquetSteps(IterableDataset):
                 if parts > 1:
                     bounds = share_bounds(run[rows], prefix[rows], nodes[rows], parts)
                     rows = rows[bounds[rank]:bounds[rank + 1]]
-                yield table.take(pa.array(rows, type=pa.int64())).to_pylist()
+                yield _pylist_rows(table.take(pa.array(rows, type=pa.int64())))
 
     def _share_keys(self, table: pa.Table) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Per row of a window: its run (rows sharing a prefix: an episode's chunk, else the
@@ -361,6 +363,30 @@ class ParquetSteps(IterableDataset):
         if info is not None:
             torch.set_num_threads(1)  # the trainer's process owns the cores' math libraries
         return self.iter_batches(self.epoch, self.start_batch, worker, workers)
+
+
+@contextlib.contextmanager
+def collector_paused() -> Iterator[None]:
+    """Python's cycle collector off for a block that builds many short-lived objects.
+
+    Thousands of small dicts and lists alive at once (a batch's observation rows, an
+    evaluation step's observations) trigger collections that traverse every object of the
+    process (the model, the tokenizer, ...): converting a batch's rows spent two thirds of its
+    time there. Such objects hold no cycles (reference counting frees them), and the collector
+    runs again after the block, as it was."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
+def _pylist_rows(table: pa.Table) -> list[dict]:
+    """``table.to_pylist()``, without the cycle collector's traversals."""
+    with collector_paused():
+        return table.to_pylist()
 
 
 def share_bounds(run: np.ndarray, prefix: np.ndarray, nodes: np.ndarray, parts: int

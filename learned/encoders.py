@@ -52,7 +52,7 @@ class NodeEncoder(nn.Module):
 
     def forward(self, name_embeddings: torch.Tensor, name_mask: torch.Tensor,
                 states: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
-        names = masked_mean(name_embeddings, name_mask, dim=2)  # [B, N, width]
+        names = masked_mean(name_embeddings, name_mask, dim=-2)  # [..., width]
         return self.project(torch.cat([names, self.state(states), self.position(positions)], -1))
 
 
@@ -97,8 +97,16 @@ class InputEncoder(nn.Module):
         return goal, history, self.encode_nodes(batch, token_table)
 
     def encode_nodes(self, batch: Batch, token_table: nn.Embedding) -> torch.Tensor:
-        names = self.lookup("observation", batch.name_ids, token_table)
-        return self.nodes(names, batch.name_mask, batch.states, batch.positions)
+        """``[B, N, width]``: each visible node's vector, 0 at padding. Computed on the visible
+        nodes only (a quarter of a batch's node slots are padding, and no reader of this tensor
+        looks at them)."""
+        mask = batch.node_mask
+        names = self.lookup("observation", batch.name_ids[mask], token_table)
+        flat = self.nodes(names, batch.name_mask[mask], batch.states[mask],
+                          batch.positions[mask])
+        out = flat.new_zeros(mask.shape + flat.shape[-1:])
+        out[mask] = flat
+        return out
 
 
 def pack_segments(segments: list[torch.Tensor], masks: list[torch.Tensor]

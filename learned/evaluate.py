@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from torch.nn.utils.rnn import pad_sequence
 
+from learned.data import collector_paused
 from learned.features import Featurizer, TextEncoder, collate, step_from_view
 from learned.heads import NO_OBJECT
 from learned.metrics import (
@@ -258,61 +259,63 @@ def _roll(policy: Policy, tokenizer, make_env: EnvFactory, split: str, tasks: Ta
             break
         live.append(item)
     while live:
-        changed = [x for x in live if x.context is None]
-        if changed:
-            steps = featurizer.encode_all([step_from_view(
-                x.goal, x.view["nodes"], x.view["edges"], x.history, x.agent_position)
-                for x in changed])
-            batch = collate(steps, len(vocab.states), vocab.max_arity)
+        # One lock step makes thousands of short-lived objects (observations, features).
+        with collector_paused():
+            changed = [x for x in live if x.context is None]
+            if changed:
+                steps = featurizer.encode_all([step_from_view(
+                    x.goal, x.view["nodes"], x.view["edges"], x.history, x.agent_position)
+                    for x in changed])
+                batch = collate(steps, len(vocab.states), vocab.max_arity)
+                with torch.no_grad():
+                    context, nodes = _encode(policy, batch, prefixes, [x.key for x in changed])
+                for r, x in enumerate(changed):  # copies: a view would keep the whole batch alive
+                    x.context, x.node_ids = context[r].clone(), batch.node_ids[r]
+                    x.nodes = nodes[r, :len(x.node_ids)].clone()
+            context, nodes, mask = _stacked(live)
+            sample = [x.last_failed for x in live]
             with torch.no_grad():
-                context, nodes = _encode(policy, batch, prefixes, [x.key for x in changed])
-            for r, x in enumerate(changed):  # copies: a view would keep the whole batch alive
-                x.context, x.node_ids = context[r].clone(), batch.node_ids[r]
-                x.nodes = nodes[r, :len(x.node_ids)].clone()
-        context, nodes, mask = _stacked(live)
-        sample = [x.last_failed for x in live]
-        with torch.no_grad():
-            decision = heads.decode(context, nodes, mask, torch.tensor(sample),
-                                    draws=_draws(live, sample, slots))
-        chosen = _actions(decision, vocab, [x.node_ids for x in live])
-        again = [i for i, x in enumerate(live)
-                 if x.rejected and action_text(vocab.verbs[chosen[i][0]], chosen[i][1])
-                 in x.rejected]
-        if again:  # all REDRAWS draws of each such row in one pass; the first new one wins
-            rows = [i for i in again for _ in range(REDRAWS)]
-            draws = np.concatenate([live[i].rng.random((REDRAWS, slots)) for i in again])
-            with torch.no_grad():
-                redrawn = heads.decode(context[rows], nodes[rows], mask[rows],
-                                       torch.ones(len(rows), dtype=torch.bool),
-                                       draws=torch.from_numpy(draws))
-            options = _actions(redrawn, vocab, [live[i].node_ids for i in rows])
-            for k, i in enumerate(again):
-                mine = options[k * REDRAWS:(k + 1) * REDRAWS]
-                chosen[i] = next((a for a in mine if action_text(vocab.verbs[a[0]], a[1])
-                                  not in live[i].rejected), mine[-1])
-        still: list[_Live] = []
-        for item, (v, ids) in zip(live, chosen, strict=True):
-            text = action_text(vocab.verbs[v], ids)
-            obs, _, terminated, truncated, info = item.env.step(text)
-            item.steps += 1
-            item.view, item.info = info["observation"], info
-            item.agent_position = obs.get("agent_position")
-            item.last_failed = not info.get("action_valid", True)
-            if item.last_failed:
-                item.failed += 1
-                item.rejected.add(text)
-            else:
-                item.rejected.clear()
-                item.history.append(PastAction(vocab.verbs[v], tuple(class_of(x) for x in ids)))
-                item.context = item.nodes = None  # the state moved: encode it afresh
-            if not reuse:
-                item.context = item.nodes = None
-            if terminated or truncated or item.steps >= limit:
-                finish(item)
-                item = start(item.env)
-            if item is not None:
-                still.append(item)
-        live = still
+                decision = heads.decode(context, nodes, mask, torch.tensor(sample),
+                                        draws=_draws(live, sample, slots))
+            chosen = _actions(decision, vocab, [x.node_ids for x in live])
+            again = [i for i, x in enumerate(live)
+                     if x.rejected and action_text(vocab.verbs[chosen[i][0]], chosen[i][1])
+                     in x.rejected]
+            if again:  # all REDRAWS draws of each such row in one pass; the first new one wins
+                rows = [i for i in again for _ in range(REDRAWS)]
+                draws = np.concatenate([live[i].rng.random((REDRAWS, slots)) for i in again])
+                with torch.no_grad():
+                    redrawn = heads.decode(context[rows], nodes[rows], mask[rows],
+                                           torch.ones(len(rows), dtype=torch.bool),
+                                           draws=torch.from_numpy(draws))
+                options = _actions(redrawn, vocab, [live[i].node_ids for i in rows])
+                for k, i in enumerate(again):
+                    mine = options[k * REDRAWS:(k + 1) * REDRAWS]
+                    chosen[i] = next((a for a in mine if action_text(vocab.verbs[a[0]], a[1])
+                                      not in live[i].rejected), mine[-1])
+            still: list[_Live] = []
+            for item, (v, ids) in zip(live, chosen, strict=True):
+                text = action_text(vocab.verbs[v], ids)
+                obs, _, terminated, truncated, info = item.env.step(text)
+                item.steps += 1
+                item.view, item.info = info["observation"], info
+                item.agent_position = obs.get("agent_position")
+                item.last_failed = not info.get("action_valid", True)
+                if item.last_failed:
+                    item.failed += 1
+                    item.rejected.add(text)
+                else:
+                    item.rejected.clear()
+                    item.history.append(PastAction(vocab.verbs[v], tuple(class_of(x) for x in ids)))
+                    item.context = item.nodes = None  # the state moved: encode it afresh
+                if not reuse:
+                    item.context = item.nodes = None
+                if terminated or truncated or item.steps >= limit:
+                    finish(item)
+                    item = start(item.env)
+                if item is not None:
+                    still.append(item)
+            live = still
 
 
 def _actions(decision, vocab, node_ids: Sequence[Sequence[str]]) -> list[tuple[int, list[str]]]:

@@ -149,10 +149,12 @@ PastPieces = list[list[torch.Tensor]]
 
 def dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
     """``F.dropout``'s distribution (keep with probability ``1 - p``, scale by ``1 / (1 - p)``)
-    from one uniform draw per element: torch's CPU Bernoulli sampler costs twice as much."""
+    from one uniform 31-bit integer per element (``random_`` on int32: ``[0, 2^31)``): torch's
+    CPU Bernoulli sampler costs twice as much, a float draw a fifth more."""
     if not training or p <= 0.0:
         return x
-    return x * ((torch.rand_like(x) >= p) * (1.0 / (1.0 - p)))
+    keep = torch.empty_like(x, dtype=torch.int32).random_() >= round(p * 2 ** 31)
+    return x * (keep * (1.0 / (1.0 - p)))
 
 
 def gather(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
@@ -167,13 +169,45 @@ def _key_pool(past: torch.Tensor | list[torch.Tensor], kv: torch.Tensor) -> torc
     return torch.cat([*pieces, kv])
 
 
+def _last_layer_plan(graph: TokenGraph, first: int
+                     ) -> tuple[list[int], torch.Tensor, bool]:
+    """For a last layer whose outputs are needed only from token ``first`` on: the blocks to
+    run (those with a query token from ``first`` on), where each of those tokens' outputs lie
+    in the concatenation of these blocks' query slots, and whether these blocks query only such
+    tokens (then no query of an earlier token is computed at all)."""
+    keep, only_late, offsets, kept_offsets = [], True, [], []
+    start = kept = 0
+    for i, b in enumerate(graph.blocks):
+        offsets.append(start)
+        kept_offsets.append(kept)
+        start += b.real.numel()
+        late = b.real & (b.queries >= first)
+        if bool(late.any()):
+            keep.append(i)
+            kept += b.real.numel()
+            only_late = only_late and bool(torch.equal(late, b.real))
+    device = graph.order.device
+    offset = torch.tensor(offsets, device=device)
+    shift = torch.tensor(kept_offsets, device=device) - offset
+    order = graph.order[first:]
+    # The block of each slot: the last one starting at or before it (skipped blocks hold none).
+    block = torch.bucketize(order, offset, right=True) - 1
+    return keep, order + shift[block], only_late
+
+
 def forward(backbone: nn.Module, shape: GPT2Shape, embeds: torch.Tensor,
             positions: torch.Tensor, graph: TokenGraph, past: Past | PastPieces | None = None,
-            keep_kv: bool = False) -> tuple[torch.Tensor, Past | None]:
+            keep_kv: bool = False, first_output: int = 0
+            ) -> tuple[torch.Tensor, Past | None]:
     """``GPT2Model(inputs_embeds=...)`` on flat tokens ``embeds [T, d]``: the final hidden
-    states ``[T, d]`` and, with ``keep_kv``, each layer's keys and values of these tokens
-    (``past`` of a later forward: the key pool is ``past`` then these tokens; ``past`` may also
-    give each layer's as pieces, ``PastPieces``).
+    states of tokens ``first_output:`` (``[T - first_output, d]``) and, with ``keep_kv``, each
+    layer's keys and values of all these tokens (``past`` of a later forward: the key pool is
+    ``past`` then these tokens; ``past`` may also give each layer's as pieces, ``PastPieces``).
+
+    ``first_output``: the tokens before it are read only through their keys and values by
+    later tokens (a shared prefix under a readout of the nodes alone), so the last layer
+    computes just their keys and values: no query, attention, projection, MLP or final
+    layer norm. The outputs that are returned are the same as without it.
 
     Dropout (embedding, residual, attention weights) follows ``backbone.training`` with the
     config's rates, as in the HF module."""
@@ -182,29 +216,47 @@ def forward(backbone: nn.Module, shape: GPT2Shape, embeds: torch.Tensor,
     x = embeds + backbone.wpe(positions)
     x = dropout(x, shape.embd_pdrop, training)
     kept: Past = []
+    last = len(backbone.h) - 1
     for layer, block in enumerate(backbone.h):
         attn = block.attn
+        blocks, order, first = graph.blocks, graph.order, 0
         a = F.layer_norm(x, (d,), block.ln_1.weight, block.ln_1.bias, block.ln_1.eps)
-        qkv = torch.addmm(attn.c_attn.bias, a, attn.c_attn.weight)  # [T, 3d]
-        kv = qkv[:, d:]
+        if layer == last and first_output > 0:
+            keep, order, only_late = _last_layer_plan(graph, first_output)
+            blocks = [graph.blocks[i] for i in keep]
+            # Without a block that queries an early token, those tokens need only K and V.
+            first = first_output if only_late else 0
+        if first:
+            w, bias = attn.c_attn.weight, attn.c_attn.bias
+            late = torch.addmm(bias, a[first:], w)  # [T - first, 3d]
+            kv = torch.cat([torch.addmm(bias[d:], a[:first], w[:, d:]), late[:, d:]])
+            q_all = late[:, :d]
+        else:
+            qkv = torch.addmm(attn.c_attn.bias, a, attn.c_attn.weight)  # [T, 3d]
+            kv, q_all = qkv[:, d:], qkv[:, :d]
         if keep_kv:
             kept.append(kv)
         kv_pool = _key_pool(past[layer], kv) if past is not None else kv
         outs = []
-        for b in graph.blocks:
+        for b in blocks:
             rows, width = b.queries.shape
-            if b.bias is None:  # keys are the queries: one gather
+            if b.bias is None and not first:  # keys are the queries: one gather
                 qb, kb, vb = gather(qkv, b.queries).view(rows, width, 3, h, hd).permute(
                     2, 0, 3, 1, 4)
             else:
-                qb = gather(qkv[:, :d], b.queries).view(rows, width, h, hd).transpose(1, 2)
-                kb, vb = gather(kv_pool, b.keys).view(rows, -1, 2, h, hd).permute(
+                # Padding slots hold index 0; clamped, they stay in range of the late queries.
+                queries = (b.queries - first).clamp(min=0) if first else b.queries
+                qb = gather(q_all, queries).view(rows, width, h, hd).transpose(1, 2)
+                keys = b.queries if b.bias is None else b.keys  # no bias: no past either
+                kb, vb = gather(kv_pool, keys).view(rows, -1, 2, h, hd).permute(
                     2, 0, 3, 1, 4)
             ob = F.scaled_dot_product_attention(
                 qb, kb, vb, attn_mask=b.bias, is_causal=b.bias is None,
                 dropout_p=shape.attn_pdrop if training else 0.0, scale=shape.scaling(layer))
             outs.append(ob.transpose(1, 2).reshape(rows * width, d))
-        a = gather(outs[0] if len(outs) == 1 else torch.cat(outs), graph.order)
+        if layer == last and first_output > 0:
+            x = x[first_output:]
+        a = gather(outs[0] if len(outs) == 1 else torch.cat(outs), order)
         a = torch.addmm(attn.c_proj.bias, a, attn.c_proj.weight)
         x = x + dropout(a, shape.resid_pdrop, training)
         mlp = block.mlp

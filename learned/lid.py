@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from learned.backbones import build_backbone, parse_backbone
@@ -92,6 +93,54 @@ def max_positions(model: nn.Module) -> int | None:
     return None
 
 
+def _on_tokens_supported(layer: nn.TransformerEncoderLayer) -> bool:
+    """Whether ``_node_layers_on_tokens`` computes what this layer does: the configuration
+    ``LIDPolicy`` builds (pre-norm, erf GELU, no dropout or only outside training, one packed
+    input projection with biases)."""
+    attn = layer.self_attn
+    no_dropout = not layer.training or all(
+        p == 0.0 for p in (layer.dropout.p, layer.dropout1.p, layer.dropout2.p, attn.dropout))
+    return (layer.norm_first and layer.activation is F.gelu and no_dropout
+            and attn.batch_first and attn._qkv_same_embed_dim and attn.in_proj_bias is not None
+            and attn.bias_k is None and not attn.add_zero_attn)
+
+
+def _node_layers_on_tokens(layers: nn.ModuleList, node_hidden: torch.Tensor,
+                           mask: torch.Tensor) -> torch.Tensor:
+    """``nn.TransformerEncoderLayer``\\ s (pre-norm) over each row's real nodes, on their own
+    weights: the linear layers, layer norms and GELU run on the real nodes only, as one flat
+    ``[nodes, width]`` tensor (a quarter of the padded rows' slots are padding), and only
+    attention is padded, each row's keys masked to its real nodes. Padded slots come back 0, as
+    from the module path (``tests/learned/test_learned_gpt2.py`` compares the two)."""
+    rows, width = mask.shape
+    d = node_hidden.shape[-1]
+    if rows * width == 0:
+        return node_hidden
+    real = mask.reshape(-1)
+    slots = torch.nonzero(real).squeeze(-1)  # each real node's slot in [rows * width]
+    # Row r's slot j: its node's place among the real ones (0 for padding, masked as a key).
+    place = real.cumsum(0).view(rows, width) - 1
+    table = torch.where(mask, place, torch.zeros_like(place))
+    bias = torch.zeros(rows, 1, 1, width, dtype=node_hidden.dtype, device=node_hidden.device)
+    bias = bias.masked_fill(~mask[:, None, None, :], torch.finfo(node_hidden.dtype).min)
+    x = node_hidden.reshape(-1, d).index_select(0, slots)
+    for layer in layers:
+        attn = layer.self_attn
+        h = attn.num_heads
+        a = F.layer_norm(x, (d,), layer.norm1.weight, layer.norm1.bias, layer.norm1.eps)
+        qkv = F.linear(a, attn.in_proj_weight, attn.in_proj_bias)
+        q, k, v = qkv.index_select(0, table.reshape(-1)).view(rows, width, 3, h, d // h).permute(
+            2, 0, 3, 1, 4)
+        o = F.scaled_dot_product_attention(q, k, v, attn_mask=bias)
+        o = o.transpose(1, 2).reshape(rows * width, d).index_select(0, slots)
+        x = x + F.linear(o, attn.out_proj.weight, attn.out_proj.bias)
+        a = F.layer_norm(x, (d,), layer.norm2.weight, layer.norm2.bias, layer.norm2.eps)
+        x = x + layer.linear2(F.gelu(layer.linear1(a)))
+    out = node_hidden.new_zeros(rows * width, d)
+    out = out.index_copy(0, slots, x)
+    return out.view(rows, width, d)
+
+
 class LIDPolicy(Policy):
     family = "lid"
     config_class = LIDConfig
@@ -125,6 +174,8 @@ class LIDPolicy(Policy):
                 functools.partial(_without_key_bias_grad, width=width))
         # The compact GPT-2 forward; False forces the Hugging Face one (the tests compare them).
         self.compact = is_causal(backbone)
+        # The node layers on real nodes only; False forces the torch module on padded rows.
+        self.compact_node_layers = True
 
     @classmethod
     def create(cls, config: LIDConfig, vocab: Vocab, features: FeatureConfig) -> LIDPolicy:
@@ -150,7 +201,8 @@ class LIDPolicy(Policy):
             # Steps sharing goal and history (a packed batch) compute that prefix once.
             hist = (history, batch.history_mask) if self.features.use_history else (None, None)
             context, node_hidden = packed_forward(self.backbone, goal, batch.goal_mask, *hist,
-                                                  nodes, batch.node_mask, batch.layout)
+                                                  nodes, batch.node_mask, batch.layout,
+                                                  prefix_outputs=self._reads_prefix)
             return self._readout(context, node_hidden, batch)
         segments = [goal, nodes]
         masks = [batch.goal_mask, batch.node_mask]
@@ -162,11 +214,14 @@ class LIDPolicy(Policy):
         node_hidden = gather_positions(hidden, positions[-1])
         return self._readout(masked_mean(hidden, mask, dim=1), node_hidden, batch)
 
-    def _readout(self, mean: torch.Tensor, node_hidden: torch.Tensor, batch: Batch
+    def _readout(self, mean: torch.Tensor | None, node_hidden: torch.Tensor, batch: Batch
                  ) -> tuple[torch.Tensor, torch.Tensor]:
         """``(context, node features)`` from the LM's mean over every position and its node
         outputs, as ``config.pooling`` and ``config.node_layers`` say."""
-        if self.node_layers:
+        if self.node_layers and self.compact_node_layers and all(
+                _on_tokens_supported(layer) for layer in self.node_layers):
+            node_hidden = _node_layers_on_tokens(self.node_layers, node_hidden, batch.node_mask)
+        elif self.node_layers:
             mask = batch.node_mask
             # A row without a visible node attends to its (zero) first slot, not to nothing.
             ignore = ~(mask | ~mask.any(1, keepdim=True) & (torch.arange(
@@ -178,8 +233,14 @@ class LIDPolicy(Policy):
             return masked_mean(node_hidden, batch.node_mask, dim=1), node_hidden
         return mean, node_hidden
 
+    @property
+    def _reads_prefix(self) -> bool:
+        """Whether the context reads the goal and history outputs (only the mean pooling does;
+        otherwise the compact forward computes just their keys and values in the last layer)."""
+        return self.config.pooling == "mean"
+
     def new_cache(self) -> PrefixCache | None:
-        return PrefixCache() if self.compact else None
+        return PrefixCache(prefix_outputs=self._reads_prefix) if self.compact else None
 
     def encode_cached(self, batch: Batch, cache: PrefixCache, keys: list
                       ) -> tuple[torch.Tensor, torch.Tensor]:

@@ -11,7 +11,8 @@ step exactly what its own forward pass would have given. It has two attention bl
    ``[goal | the unit's longest history]``, causal as usual;
 2. **suffix**: one row per step, its observation nodes as queries, seeing the unit's prefix up
    to the end of *its own* history and its own earlier nodes, with position ids continuing
-   where its own history ends.
+   where its own history ends (the rows cut into a few blocks of similar lengths, which pad
+   less: ``_attention_groups``).
 
 Only real tokens go through the linear layers: nothing is padded but the attention rows.
 
@@ -112,11 +113,15 @@ def _concat(parts: Sequence[tuple[torch.Tensor, torch.Tensor]]
 
 def packed_forward(backbone: nn.Module, goal: torch.Tensor, goal_mask: torch.Tensor,
                    history: torch.Tensor | None, history_mask: torch.Tensor | None,
-                   nodes: torch.Tensor, node_mask: torch.Tensor, layout: PackedLayout | None
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
+                   nodes: torch.Tensor, node_mask: torch.Tensor, layout: PackedLayout | None,
+                   prefix_outputs: bool = True) -> tuple[torch.Tensor | None, torch.Tensor]:
     """``(context [S, d], node outputs [S, N, d])`` for the steps of ``layout`` (None: every step
     its own unit), equal to the per-step forward of ``[goal | history | nodes]`` with masked
     mean pooling.
+
+    ``prefix_outputs`` False: the context (the mean, which reads the goal and history outputs)
+    is not wanted and comes back None; the last layer then computes only the prefix tokens'
+    keys and values (``gpt2.forward``'s ``first_output``), the node outputs are the same.
 
     ``goal``/``history`` are per-step embeddings ``[S, G|H, d]`` (a unit's rows are taken from
     its step with the longest history); ``nodes`` ``[S, N, d]`` with ``node_mask`` (each step's
@@ -164,14 +169,22 @@ def packed_forward(backbone: nn.Module, goal: torch.Tensor, goal_mask: torch.Ten
     positions[prefix[in_prefix]] = slot[in_prefix]
     node_slot = torch.arange(node_mask.shape[1], device=device)[None, :]
     positions[node_index[node_mask]] = (ends[:, None] + node_slot).expand_as(node_mask)[node_mask]
-    blocks = [causal_block(prefix, prefix_len, torch.zeros_like(prefix_len), dtype=embeds.dtype),
-              causal_block(sequence, length, ends, dtype=embeds.dtype)]
-    hidden, _ = forward(backbone, shape, embeds, positions, TokenGraph.of(blocks, len(embeds)))
+    blocks = [causal_block(prefix, prefix_len, torch.zeros_like(prefix_len), dtype=embeds.dtype)]
+    for rows in _attention_groups(count.tolist(), length.tolist()):
+        rows_t = torch.tensor(rows, device=device)
+        width = max(1, int(length[rows_t].max()))
+        blocks.append(causal_block(sequence[rows_t, :width], length[rows_t], ends[rows_t],
+                                   dtype=embeds.dtype))
+    graph = TokenGraph.of(blocks, len(embeds))
+    first = 0 if prefix_outputs else n_prefix
+    hidden, _ = forward(backbone, shape, embeds, positions, graph, first_output=first)
+    node_hidden = hidden.new_zeros(nodes.shape[:2] + (hidden.shape[-1],))
+    node_hidden[node_mask] = hidden[n_prefix - first:]
+    if not prefix_outputs:
+        return None, node_hidden
 
     visible = (slot[:1] < ends[:, None]).unsqueeze(-1).to(hidden.dtype)  # [S, P, 1]
     prefix_sum = (hidden[prefix][unit] * visible).sum(1)
-    node_hidden = hidden.new_zeros(nodes.shape[:2] + (hidden.shape[-1],))
-    node_hidden[node_mask] = hidden[n_prefix:]
     total = prefix_sum + node_hidden.sum(1)
     context = total / (ends + count).clamp(min=1).unsqueeze(-1).to(hidden.dtype)
     return context, node_hidden
@@ -180,7 +193,8 @@ def packed_forward(backbone: nn.Module, goal: torch.Tensor, goal_mask: torch.Ten
 # -- evaluation: the prefix cached across the steps of an episode ------------------------------
 def _attention_groups(queries: Sequence[int], keys: Sequence[int], block_cost: int = 4096,
                       depth: int = 2) -> list[list[int]]:
-    """The rows of one cached step split into attention blocks, to cut padding.
+    """The rows of one forward's suffix (or cached step) split into attention blocks, to cut
+    padding.
 
     A block pads every row to its widest queries and keys, and attention costs about its padded
     area, ``rows x max queries x max keys``: a step mixes rows that start afresh (the whole
@@ -218,7 +232,8 @@ def _attention_groups(queries: Sequence[int], keys: Sequence[int], block_cost: i
 @dataclass
 class _Entry:
     """One slot's prefix: its first ``length`` rows of ``past`` (per layer, keys and values
-    ``[capacity, 2 * width]``) and ``hidden`` (outputs ``[capacity, d]``) are its tokens'.
+    ``[capacity, 2 * width]``) and ``hidden`` (outputs ``[capacity, d]``; None where the cache
+    keeps no prefix outputs) are its tokens'.
 
     The buffers grow by doubling and a step writes only its new rows in place: re-concatenating
     the whole prefix per layer at every step cost as much as copying it, at every step."""
@@ -226,19 +241,21 @@ class _Entry:
     goal_ids: tuple[int, ...]
     history_ids: tuple[int, ...]
     past: Past
-    hidden: torch.Tensor
+    hidden: torch.Tensor | None
     length: int = 0
 
-    def write(self, k: int, kv: Past, hidden: torch.Tensor) -> None:
+    def write(self, k: int, kv: Past, hidden: torch.Tensor | None) -> None:
         """Keep the first ``k`` rows and append ``kv`` (per layer) and ``hidden`` after them."""
-        end = k + hidden.shape[0]
-        if end > self.hidden.shape[0]:
-            size = max(end, 2 * self.hidden.shape[0])
+        end = k + kv[0].shape[0]
+        if end > self.past[0].shape[0]:
+            size = max(end, 2 * self.past[0].shape[0])
             self.past = [_grown(p[:k], size) for p in self.past]
-            self.hidden = _grown(self.hidden[:k], size)
+            if self.hidden is not None:
+                self.hidden = _grown(self.hidden[:k], size)
         for buffer, new in zip(self.past, kv, strict=True):
             buffer[k:end] = new
-        self.hidden[k:end] = hidden
+        if self.hidden is not None:
+            self.hidden[k:end] = hidden
         self.length = end
 
 
@@ -313,10 +330,15 @@ class PrefixCache:
     that does not (a block ended, a sliding window moved) recomputes its history on top of the
     cached goal, and a new goal starts the slot afresh. The results are those of the uncached
     forward (tested).
+
+    ``prefix_outputs`` False (a policy whose context reads the node outputs alone): the cache
+    keeps only keys and values, the last layer computes no output for the prefix tokens, and
+    ``step`` returns no context.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, prefix_outputs: bool = True) -> None:
         self.entries: dict[object, _Entry] = {}
+        self.prefix_outputs = prefix_outputs
 
     def clear(self, key: object) -> None:
         self.entries.pop(key, None)
@@ -324,9 +346,10 @@ class PrefixCache:
     def step(self, backbone: nn.Module, keys: Sequence[object],
              goal_ids: Sequence[Sequence[int]], history_ids: Sequence[Sequence[int]],
              embed: Embed, nodes: torch.Tensor, node_mask: torch.Tensor
-             ) -> tuple[torch.Tensor, torch.Tensor]:
+             ) -> tuple[torch.Tensor | None, torch.Tensor]:
         """``(context, node outputs)`` of each row's ``[goal | history | nodes]``, one forward
-        for all rows; each slot's entry is then brought up to its (goal, history)."""
+        for all rows; each slot's entry is then brought up to its (goal, history). The context
+        is None without ``prefix_outputs``."""
         shape = GPT2Shape.of(backbone)
         device = nodes.device
         count = node_mask.sum(1).tolist()
@@ -368,21 +391,27 @@ class PrefixCache:
             width = max(1, int(lengths[rows_t].max()))
             blocks.append(causal_block(table[rows_t, :width], lengths[rows_t], kept_t[rows_t],
                                        n_past, embeds.dtype))
+        outputs = self.prefix_outputs
         hidden, kv = forward(backbone, shape, embeds, positions,
-                             TokenGraph.of(blocks, embeds.shape[0]), past, keep_kv=True)
+                             TokenGraph.of(blocks, embeds.shape[0]), past, keep_kv=True,
+                             first_output=0 if outputs else n_new)
         prefix_sums, a_at = [], 0
         for i, (key, goal, history) in enumerate(zip(keys, goal_ids, history_ids, strict=True)):
             k, a, base = kept[i], fresh[i], bases[i]
             if base is None:
                 base = _Entry(tuple(goal), (), [new.new_empty(0, new.shape[1]) for new in kv],
-                              hidden.new_empty(0, hidden.shape[1]))
+                              hidden.new_empty(0, hidden.shape[1]) if outputs else None)
                 self.entries[key] = base
             if a or k < base.length or base.history_ids != tuple(history):
-                base.write(k, [new[a_at:a_at + a] for new in kv], hidden[a_at:a_at + a])
+                base.write(k, [new[a_at:a_at + a] for new in kv],
+                           hidden[a_at:a_at + a] if outputs else None)
                 base.history_ids = tuple(history)
-            prefix_sums.append(base.hidden[:base.length].sum(0))
+            if outputs:
+                prefix_sums.append(base.hidden[:base.length].sum(0))
             a_at += a
         node_hidden = hidden.new_zeros(nodes.shape[:2] + (hidden.shape[-1],))
-        node_hidden[node_mask] = hidden[n_new:]
+        node_hidden[node_mask] = hidden[n_new:] if outputs else hidden
+        if not outputs:
+            return None, node_hidden
         total = torch.stack(prefix_sums) + node_hidden.sum(1)
         return total / lengths.clamp(min=1).unsqueeze(-1).to(total.dtype), node_hidden

@@ -234,3 +234,34 @@ def test_pack_segments_layout():
     assert packed[..., 0].tolist() == [[1.0, 2.0, 4.0], [3.0, 5.0, 6.0]]
     assert mask.all()
     assert gather_positions(packed, pb)[..., 0].tolist() == [[4.0, 0.0], [5.0, 6.0]]
+
+
+def test_node_encoder_computes_visible_nodes_only(toy_setup, toy_batch):
+    """``InputEncoder.encode_nodes`` runs on the visible nodes alone: their vectors (and the
+    gradients they send back) are those of the encoder over every padded slot; padding is 0."""
+    vocab, _, tokenizer = toy_setup
+    torch.manual_seed(0)
+    policy = build_policy("lid-scratch", "tiny-gpt2:n_layer=1,n_embd=32,n_head=2",
+                          len(tokenizer), vocab, FeatureConfig())
+    encoder, table, mask = policy.encoder, policy.backbone.get_input_embeddings(), \
+        toy_batch.node_mask
+    assert not mask.all()  # the batch has padding
+    weight = torch.randn(int(mask.sum()), 32)
+
+    def run(flat):
+        policy.zero_grad()
+        if flat:
+            out = encoder.encode_nodes(toy_batch, table)
+            assert not out[~mask].any()
+        else:
+            names = encoder.lookup("observation", toy_batch.name_ids, table)
+            out = encoder.nodes(names, toy_batch.name_mask, toy_batch.states, toy_batch.positions)
+        (out[mask] * weight).sum().backward()
+        grads = {k: p.grad.clone() for k, p in policy.named_parameters() if p.grad is not None}
+        return out[mask].detach(), grads
+
+    (o0, g0), (o1, g1) = run(False), run(True)
+    assert (o0 - o1).abs().max() < 1e-6
+    assert g0.keys() == g1.keys() and g0
+    for k in g0:  # sums over fewer padded zeros: rounding only
+        assert torch.allclose(g0[k], g1[k], rtol=1e-5, atol=1e-5), k
