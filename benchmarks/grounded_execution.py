@@ -1,7 +1,7 @@
 """Grounded execution of oracle plans: how many normal-split plans the robot carries out.
 
     python benchmarks/grounded_execution.py [--tasks 21] [--scenes 1,2,3] [--seed 0]
-                                            [--split normal] [--details]
+                                            [--split normal] [--details] [--only 3,5]
 
 Tasks are sampled with ``TaskSampler.task_for(split, scene, seed)`` round-robin over the
 scenes, with placement seeds drawn from the split's seed range by a seeded generator. Each
@@ -88,8 +88,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     add_task_arguments(ap)
     ap.add_argument("--details", action="store_true", help="one row per task")
+    ap.add_argument("--only", default="", help="task numbers to run (0-based), e.g. 3,5")
     args = ap.parse_args(argv)
     sampler, tasks = tasks_from_arguments(args)
+    only = {int(k) for k in args.only.split(",") if k.strip()}
 
     done = plans = actions = 0
     walls, cpus = [], []
@@ -98,9 +100,12 @@ def main(argv=None) -> int:
     reasons: list[str] = []
     all_reasons: collections.Counter = collections.Counter()
     if args.details:
-        print("| scene | seed | plan length | carried out | actions done | wall s | failure |")
-        print("| --- | --- | --- | --- | --- | --- | --- |")
+        print("| task | scene | seed | plan length | carried out | actions done | wall s | "
+              "failure |")
+        print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for k, task in enumerate(tasks):
+        if only and k not in only:
+            continue
         out = run_task(sampler, task, seed=k)
         if out is None:
             continue
@@ -131,7 +136,8 @@ def main(argv=None) -> int:
         if what:
             reasons.append(f"scene {task.scene} seed {task.seed}: {what}")
         if args.details:
-            print(f"| {task.scene} | {task.seed} | {length} | {'yes' if not what else 'no'} | "
+            done_mark = "yes" if not what else "no"
+            print(f"| {k} | {task.scene} | {task.seed} | {length} | {done_mark} | "
                   f"{ok_steps} | {run.wall_time:.1f} | {what} |", flush=True)
 
     print(f"\n## Grounded execution of oracle plans, {args.split} split, scenes {args.scenes}, "

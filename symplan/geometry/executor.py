@@ -23,6 +23,7 @@ import numpy as np
 import pybullet as pb
 
 from symplan.geometry import transforms as tf
+from symplan.geometry.grounded_expert import RETRY_KINDS
 from symplan.geometry.motion import MotionConfig, MotionPlanner
 from symplan.geometry.primitives import (
     Manipulator,
@@ -61,6 +62,7 @@ class GroundedStep:
     frames: list[dict] = field(default_factory=list)
     # Every distinct reason the failed attempts gave (``reason`` first); empty on success.
     reasons: list[str] = field(default_factory=list)
+    tries: int = 1  # plannings of the action (``execute_grounded``'s retries), the last one this
 
     def arm_trajectory(self) -> np.ndarray:
         """All arm waypoints of the step as rows (side index 0 right / 1 left, q1..q7)."""
@@ -76,6 +78,7 @@ class GroundedStep:
             "object_poses": self.object_poses, "robot": self.robot,
             "planning_time": self.planning_time, "checks": self.checks,
             "disagreements": list(self.disagreements), "reasons": list(self.reasons),
+            "tries": self.tries,
         }
 
 
@@ -342,12 +345,16 @@ def execute_grounded(world: HouseholdWorld, state: WorldState, plan: Sequence[st
                      render_size: int | tuple[int, int] | None = None,
                      stop_on_failure: bool = True, client=None, gui: bool = False,
                      observer: Callable[[GroundedExecutor, str], None] | None = None,
-                     progress: Callable[[int, int], None] | None = None) -> GroundedRun:
+                     progress: Callable[[int, int], None] | None = None,
+                     retries: int = 1) -> GroundedRun:
     """Carry out ``plan`` from ``state`` in a fresh scene; see the module docstring.
 
     ``render_size`` (pixels, an int or (width, height)) adds an egocentric RGB-D frame after
     every step; ``observer(executor, kind)`` is called after every waypoint (for videos);
-    ``progress(done, total)`` after every step.
+    ``progress(done, total)`` after every step. An action whose sampling failed
+    (``RETRY_KINDS``) is planned again from the same state up to ``retries`` times with fresh
+    samples, as the grounded expert retries before it replans: a failure moves nothing, so
+    a retry is the same action, not a new plan (``GroundedStep.tries`` counts them).
     """
     t0 = time.perf_counter()
     executor = GroundedExecutor(world, state, seed=seed, config=config, client=client, gui=gui,
@@ -355,7 +362,17 @@ def execute_grounded(world: HouseholdWorld, state: WorldState, plan: Sequence[st
     try:
         steps: list[GroundedStep] = []
         for k, action in enumerate(plan):
-            step, state = executor.step(state, action, upcoming=plan[k + 1:])
+            step, after = executor.step(state, action, upcoming=plan[k + 1:])
+            spent, reasons = step.planning_time, list(step.reasons)
+            while not step.ok and step.kind in RETRY_KINDS and step.tries <= retries:
+                tries = step.tries + 1
+                step, after = executor.step(state, action, upcoming=plan[k + 1:])
+                step.tries, spent = tries, spent + step.planning_time
+                step.planning_time = spent
+                reasons += [r for r in step.reasons if r not in reasons]
+                if not step.ok:
+                    step.reasons = [step.reason, *(r for r in reasons if r != step.reason)]
+            state = after
             steps.append(step)
             if progress is not None:
                 progress(k + 1, len(plan))

@@ -37,6 +37,7 @@ HANDLE_STANDOFF = 0.035  # gap between the door face and the handle bar
 HANDLE_BAR = 0.014
 DOUBLE_DOOR_WIDTH = 0.85  # wider openables get two leaves
 STILE = HANDLE_STANDOFF + HANDLE_BAR + 0.006  # fixed front strip beside a hinge
+STRIP = 0.25  # fraction of an appliance's width its control strip (beside the door) takes
 
 WOOD = (0.62, 0.45, 0.3, 1.0)
 WHITE = (0.92, 0.92, 0.9, 1.0)
@@ -196,7 +197,7 @@ def _container(piece: Furniture, d: float, w: float, h: float, color) -> Furnitu
     if cls.openable:
         span_lo, span_hi = -w / 2, w / 2
         if cls.switchable:
-            strip = 0.25 * w
+            strip = STRIP * w
             span_hi = w / 2 - strip
             parts.append(box(DOOR, strip, h, at=(d / 2 - DOOR / 2, w / 2 - strip / 2, 0),
                              color=DARK))

@@ -14,13 +14,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from symplan.geometry import collision as col
 from symplan.geometry import transforms as tf
-from symplan.geometry.furniture import DOOR, INSET, Region
+from symplan.geometry.furniture import DOOR, INSET, FurnitureModel, Region
 from symplan.geometry.motion import (
     ArmChecker,
     BaseChecker,
@@ -47,6 +47,7 @@ from symplan.geometry.scene import (
     PASS_OVER,
     GeometricScene,
     find_spot,
+    leaf_jambs,
     leaf_owner,
     shape_objects,
 )
@@ -59,6 +60,7 @@ STAGE_CLEAR = 0.07  # metres the grasp point stays in front of a container at st
 REACH_IN = (0.55, 0.62, 0.47, 0.70)  # shoulder-to-target distances for a reach into a shelf
 REACH_LOW = (0.66, 0.58, 0.74)  # ... into a shelf well below the lowest shoulder
 REACH_DOWN = (0.48, 0.58, 0.40, 0.66)  # ... for a reach down onto a surface
+PUT_BACK = 0.15  # metres a put into a shelf leaves in front of the item where it can
 LIFT_ITEM = 0.025  # metres an item is raised off its support before it is pulled out
 LIFT_OVER = (0.045, 0.065)  # ... higher, where a lower item in front is in its way out
 SHOULDER = 0.333  # Panda joint 2 above the arm's base
@@ -868,8 +870,13 @@ class Manipulator:
     def _travel_posture(self, motion: Motion) -> None:
         """Both arms in their tuck/carry configuration and the torso at travel height."""
         for side in ("right", "left"):
-            goal = tuck_or_carry(self.geo, self.robot, side, self.rng)
             arm = self.robot.arms[side]
+            if arm.held is not None and ArmChecker(self.geo, self.robot, side).valid(arm.q) \
+                    and _free_at_travel_lift(self.geo, self.robot, side, arm.q):
+                # Already holding it in a carry pose (the grab ended in one) that is still
+                # free: a fresh one may not be, with the other hand's load beside it now.
+                continue
+            goal = tuck_or_carry(self.geo, self.robot, side, self.rng)
             if float(np.max(np.abs(goal - arm.q))) > 1e-6:
                 motion.add_path("arm", self.planner.plan_arm(self.geo, self.robot, side, goal,
                                                              self.rng), side)
@@ -1092,10 +1099,15 @@ class Manipulator:
             return False
 
         grasps = [gw for gw in world_grasps(geo, item, furniture, relation) if clear(gw[1])]
+        tried = 8  # grasps IK is tried for
         if then is not None:
-            grasps = for_next(geo, grasps, *then)
-            if suited_only:
-                grasps = [gw for gw in grasps if suits(geo, float(gw[1][2, 2]), *then)]
+            fit = [gw for gw in grasps if suits(geo, float(gw[1][2, 2]), *then)]
+            # Those that suit the next place first, but not only them: a plate's upright
+            # pinches suit a basin and reach into no 0.3 m cabinet level, where a pitched
+            # one does (the put then regrasps).
+            rest = [gw for gw in grasps if not any(gw is f for f in fit)]
+            grasps = fit[:tried] + ([] if suited_only else rest[:tried // 2])
+            tried = len(grasps)
         if not grasps:
             raise PrimitiveFailure("grasp", f"no grasp of {item} can be reached from the front "
                                             f"of {furniture}")
@@ -1119,7 +1131,7 @@ class Manipulator:
 
             deeper, kind = None, "grasp"  # a failure past IK says more than one at IK
             seen: list[str] = []
-            for grasp, world in grasps[:8]:
+            for grasp, world in grasps[:tried]:
                 poses = grab_poses(geo, furniture, world, relation, lifts[id(world)],
                                    level_moves(shape, world, relation),
                                    over_top(geo.item_poses[item], shape, world))
@@ -1260,8 +1272,12 @@ class Manipulator:
         reach = reach_relation(geo, furniture, relation)
         raise_by = LIFT_ITEM if reach == "inside" else 0.05
         raises: dict[bytes, float] = {}  # a spot -> how high above it the item comes in
+        searches = [regions] * 6  # the regions of each of the spot searches below
         if regions is None and reach == "inside":
             regions = by_comfort(geo, furniture, geo.models[furniture].regions_for(relation))
+            # Right behind the door's opening first, then anywhere on the levels.
+            searches = [tuple(opening(geo.models[furniture], r) for r in regions)] * 3 \
+                + [regions] * 3
 
         def accept(pose: np.ndarray) -> bool:
             if avoid is not None and avoid(pose):
@@ -1292,10 +1308,10 @@ class Manipulator:
             return moved <= STABLE_DRIFT[0] and turned <= STABLE_DRIFT[1]
 
         spots = []
-        for _ in range(6):
+        for search in searches:
             spot = find_spot(geo, furniture, relation, shape, self.rng, tries=tries,
                              accept=accept, yaws=self._place_yaws(a_item, side_grasp),
-                             regions=regions)
+                             regions=search, keep_front=PUT_BACK if reach == "inside" else 0.0)
             if spot is not None:
                 spots.append(spot)
             if len(spots) >= (2 if light else 3):
@@ -1378,6 +1394,14 @@ class Manipulator:
             robot.detach(side)
             geo.drop_item(item, spot)
             try:
+                # The item set down must not touch the other arm or its load either (the
+                # robot would stand hemmed in by it: no move of that arm starts free).
+                other = "left" if side == "right" else "right"
+                stay = ArmChecker(geo, robot, other)
+                if not stay.valid(robot.arms[other].q):
+                    raise PrimitiveFailure("blocked", f"with {item} set down there the {other} "
+                                                      f"arm touches "
+                                                      f"{stay.explain(robot.arms[other].q)}")
                 away = ArmChecker(geo, robot, side, ignore=frozenset({item}))
                 motion.add_path("arm", straight(planner, away, at, back, "letting go"), side)
                 robot.set_arm(side, back)
@@ -1829,8 +1853,22 @@ def suits(geo: GeometricScene, approach_z: float, holder: str, relation: str) ->
     if reach_relation(geo, holder, relation) == "inside":
         return approach_z >= -0.85
     if relation == "inside":
-        return approach_z <= -0.3
+        # (a dish's pitched rim pinch, 20 degrees below horizontal, has its wrist beside
+        # the dish at the dish's height: below a basin's rim; 40 degrees down, a glass's
+        # side grasp has the wrist above it)
+        return approach_z <= -0.5
     return True
+
+
+def opening(model: FurnitureModel, region: Region) -> Region:
+    """The part of an interior level right behind the door's opening (between the open
+    leaves' jambs and a control strip, ``leaf_jambs``): spots there come first for a put,
+    where a microwave's cavity goes on behind its strip but no hand follows."""
+    lo, hi = leaf_jambs(model)
+    y_lo = region.center[1] - region.half[1] + lo
+    y_hi = region.center[1] + region.half[1] - hi
+    return replace(region, center=(region.center[0], (y_lo + y_hi) / 2, region.center[2]),
+                   half=(region.half[0], max((y_hi - y_lo) / 2, 0.0)))
 
 
 COMFORT_Z = 0.85  # world height of the shelf a hand reaches into most easily

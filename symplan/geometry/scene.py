@@ -30,10 +30,18 @@ from symplan.errors import SymplanError
 from symplan.geometry import collision as col
 from symplan.geometry import transforms as tf
 from symplan.geometry.client import connect
-from symplan.geometry.furniture import DOOR, INSET, STILE, FurnitureModel, Region, furniture_model
+from symplan.geometry.furniture import (
+    DOOR,
+    INSET,
+    STILE,
+    STRIP,
+    FurnitureModel,
+    Region,
+    furniture_model,
+)
 from symplan.geometry.shapes import ItemShape, Part, item_shape, visual_arrays
 from symplan.world.placement import slot_position
-from symplan.world.scene import Furniture, Scene
+from symplan.world.scene import WALL, Furniture, Scene
 from symplan.world.state import WorldState
 
 WALL_THICKNESS = 0.06
@@ -637,7 +645,8 @@ def _place_items(geo: GeometricScene, state: WorldState, rng: np.random.Generato
 def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
               rng: np.random.Generator, hint=None, tries: int = 60,
               regions: tuple[Region, ...] | None = None, accept=None,
-              yaws: list[float] | None = None) -> np.ndarray | None:
+              yaws: list[float] | None = None, keep_front: float = 0.0
+              ) -> np.ndarray | None:
     """A collision-free upright pose for an item of ``shape`` on/in ``holder``.
 
     The symbolic ``hint`` (a world point, from ``slot_position``) picks the region first: the
@@ -648,7 +657,10 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
     *reachable* spot (``_lane_free``: a hand's lane to the front) on any level comes before
     an unreachable one on the hint's level: a robot that has to take the item out again
     needs the lane more than the slot. ``accept(pose)``, if given, is a further test a
-    candidate must pass (the physics stability check).
+    candidate must pass (the physics stability check). ``keep_front`` (metres): inside,
+    spots whose front is at least this far behind the level's front edge come first (a put
+    leaves the front of a small cavity free for the next item: two cupcakes go into a
+    microwave one behind the other, where beside each other the hand has no room).
     """
     model = geo.models[holder]
     frame = geo.frames[holder]
@@ -717,7 +729,8 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             blocks = not free and _blocks_lanes(sp, shape, inside)
             slack = round(_lane_slack(sp, shape, region, inside, jambs) / 0.02) if free else 0
             deep = edge - sp[0] > DEEP_REACH[low]
-            keyed.append(((not free, blocks, deep, slack, -round(sp[0] / 0.05),
+            in_front = edge - sp[0] - _half_footprint(shape, sp[2])[0] < keep_front - 1e-9
+            keyed.append(((not free, blocks, deep, in_front, slack, -round(sp[0] / 0.05),
                            0 if (hinted and k == 0) else 1), k, sp, (free, free and deep)))
         cache[idx] = [(sp, kind) for _key, _k, sp, kind in sorted(keyed)]
         return cache[idx]
@@ -863,13 +876,18 @@ def _level_footprints(geo: GeometricScene, holder: str, region: Region) -> list[
 
 def leaf_jambs(model: FurnitureModel) -> tuple[float, float]:
     """How far inside the low-y and high-y side walls an open leaf stands (a stile's width
-    and the leaf beside each hinge; nothing on a single leaf's free-edge side)."""
+    and the leaf beside each hinge; nothing on a single leaf's free-edge side), or an
+    appliance's control strip beside its door: a hand reaches in through the door's
+    opening only (the cavity goes on behind the strip, where a wide item may stand)."""
     lo = hi = 0.0
     for leaf in model.leaves:
         if leaf.hinge[1] < 0:
             lo = STILE + DOOR
         else:
             hi = STILE + DOOR
+    if model.button is not None and model.leaves:
+        w = model.piece.size[1] - 2 * INSET
+        hi = max(hi, STRIP * w - (WALL - INSET))
     return lo, hi
 
 

@@ -6,8 +6,9 @@ objects and (merged with trimesh) the visual mesh, so the physics, the collision
 pictures can never disagree about where something is. Primitives only, because PyBullet turns any
 dynamic mesh into its convex hull: a hollow thing is built from several parts instead.
 
-Items are generated per class from the catalogue size (the bounding box): a plate is a flat
-disc, a wine glass a foot, stem and bowl, a packaged chicken a tray with a lip to pinch. A class
+Items are generated per class from the catalogue size (the bounding box): a plate, a bowl or a
+pancake (on its plate) a shallow dish, a wine glass a foot, stem and bowl, a packaged chicken a
+tray with a lip to pinch. A class
 this module does not know is a box of its catalogue size, so classes added as data still work.
 Grasps come with the shape: each family knows where a parallel gripper can hold it.
 """
@@ -140,7 +141,7 @@ def parts_bounds(parts: list[Part]) -> np.ndarray:
 
 # Which generated shape each shipped class gets; anything else is a "box".
 ITEM_FAMILIES = {
-    "plate": "dish", "pancake": "disc", "bowl": "dish",
+    "plate": "dish", "pancake": "dish", "bowl": "dish",
     "waterglass": "cylinder", "candle": "cylinder", "cupcake": "cupcake", "mug": "mug",
     "wineglass": "goblet", "cutleryfork": "fork", "apple": "sphere", "banana": "rod",
     "toothbrush": "rod", "chicken": "tray", "pillow": "cushion",
@@ -210,7 +211,7 @@ def item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
     if family == "dish":
         r = min(sx, sy) / 2
         parts = _dish_parts(r, sz, color)
-        grasps = _dish_grasps(r, sz / 2)
+        grasps = _dish_grasps(r, sz / 2, sz)
     elif family == "disc":
         r = min(sx, sy) / 2
         parts = [cylinder(r, sz, color=color)]
@@ -404,6 +405,11 @@ DISH_PITCH = math.radians(70)  # a pitched rim pinch: the approach this far off 
 # ... closes a little higher on the wall: the tilted fingertips reach lower than upright ones,
 # and 12 mm down they would graze the shelf beside the dish.
 DISH_PINCH_PITCHED = 0.007
+# The fingertips reach this far below the closing line, upright / pitched: a dish lower than a
+# plate (a pancake's, 2 cm) is pinched nearer its top so that the outer finger stays
+# ``TIP_CLEAR`` over the support.
+TIP_BELOW = (0.011, 0.019)
+TIP_CLEAR = 0.003
 
 
 def _dish_parts(r: float, height: float, color) -> list[Part]:
@@ -422,19 +428,25 @@ def _dish_parts(r: float, height: float, color) -> list[Part]:
     return parts
 
 
-def _dish_grasps(r: float, top: float, n: int = 8) -> list[Grasp]:
+def _dish_grasps(r: float, top: float, height: float, n: int = 8) -> list[Grasp]:
     """Rim pinches from above: the hand comes down over the rim and closes radially across
     the wall, ``DISH_PINCH`` below its top, as a person takes a plate off a shelf by its edge.
     The fingertips (11 mm past the closing line) stay over the dish's floor, and the hand's
     open fingers (7 cm either side across the wall) stay within the dish's height of the
-    support: nothing needs room under or beside the dish but the outer finger."""
+    support: nothing needs room under or beside the dish but the outer finger. A dish lower
+    than a plate is pinched nearer its top (``TIP_BELOW``), and too low for a pitched pinch it
+    has only the upright ones."""
     rc = r - DISH_WALL / 2
+    pinch = min(DISH_PINCH, height - TIP_BELOW[0] - TIP_CLEAR)
+    pinch_pitched = min(DISH_PINCH_PITCHED, height - TIP_BELOW[1] - TIP_CLEAR)
     out: list[Grasp] = []
     for k in range(n):
         th = 2 * math.pi * k / n
         d = (math.cos(th), math.sin(th), 0.0)
-        out += _pair((rc * d[0], rc * d[1], top - DISH_PINCH), (0, 0, -1), d, DISH_WALL,
+        out += _pair((rc * d[0], rc * d[1], top - pinch), (0, 0, -1), d, DISH_WALL,
                      f"rim{k}")
+    if pinch_pitched < 0.004:
+        return out
     # The same pinches with the hand pitched along the rim (the fingers still close radially
     # across the wall): the wrist then leans back over the hand instead of standing above
     # it, 11 cm lower, so a plate on a 0.3 m shelf level can be taken from the front.
@@ -444,7 +456,7 @@ def _dish_grasps(r: float, top: float, n: int = 8) -> list[Grasp]:
         d = (math.cos(th), math.sin(th), 0.0)
         for sign, tag in ((1, "a"), (-1, "b")):
             t = (-sign * math.sin(th), sign * math.cos(th))
-            out += _pair((rc * d[0], rc * d[1], top - DISH_PINCH_PITCHED),
+            out += _pair((rc * d[0], rc * d[1], top - pinch_pitched),
                          (ps * t[0], ps * t[1], -pc), d, DISH_WALL,
                          f"rim{k}{tag}p{round(math.degrees(DISH_PITCH))}")
     return out

@@ -129,3 +129,36 @@ def test_sampled_normal_tasks_every_step_agrees_or_fails_cleanly():
                 assert np.array_equal(ex.robot.base, base)
                 assert check_agreement(ex.geo, ex.robot, world, state) == []
                 break
+
+
+def test_a_sampling_failure_is_planned_again_and_a_statement_is_not(world1, monkeypatch):
+    """``execute_grounded`` plans an action whose sampling failed once more from the same
+    state (``GroundedStep.tries``); a failure that states something about the scene
+    (``no_space``) is final at once, as it is with ``retries=0`` for any kind."""
+    from symplan.geometry.executor import RETRY_KINDS
+    from symplan.geometry.primitives import PrimitiveFailure
+
+    state = world1.initial_state(seed=3)
+    plan = ["(walk kitchen)"]
+    real = GroundedExecutor._plan
+    calls = []
+
+    def flaky(kind):
+        def plan_once(self, act, upcoming=()):
+            calls.append(act)
+            if len(calls) == 1:
+                raise PrimitiveFailure(kind, "no path this time")
+            return real(self, act, upcoming)
+        return plan_once
+
+    assert "unreachable" in RETRY_KINDS and "no_space" not in RETRY_KINDS
+    monkeypatch.setattr(GroundedExecutor, "_plan", flaky("unreachable"))
+    run = execute_grounded(world1, state, plan, seed=0)
+    assert run.success and run.steps[0].tries == 2 and len(calls) == 2
+    assert run.steps[0].to_dict()["tries"] == 2
+    for kind, retries in (("unreachable", 0), ("no_space", 1)):
+        calls.clear()
+        monkeypatch.setattr(GroundedExecutor, "_plan", flaky(kind))
+        run = execute_grounded(world1, state, plan, seed=0, retries=retries)
+        assert not run.success and run.steps[0].tries == 1 and len(calls) == 1
+        assert run.failure.kind == kind and run.failure.reasons == ["no path this time"]

@@ -215,7 +215,11 @@ def test_bad_queries_fail_with_a_reason(kitchen):
     robot.set_base(*approach_poses(geo, robot, "sink_1", rng, count=1)[0])
     inside_fridge = geo.frame("fridge_1")[:3, 3]
     result = MotionPlanner().plan_base(geo, robot, (inside_fridge[0], inside_fridge[1], 0.0), rng)
-    assert isinstance(result, MotionFailure) and "fridge_1" in result.reason
+    assert isinstance(result, MotionFailure) and "collides with" in result.reason
+    # It names the fridge, or what stands in it (the first things the box meets).
+    hits = result.reason.split("collides with ")[-1].split(", ")
+    assert all(h.startswith("fridge_1") or (geo.support_of(h) or ("",))[0] == "fridge_1"
+               for h in hits), result.reason
     result = MotionPlanner().plan_base(geo, robot, (100.0, 0.0, 0.0), rng)
     assert isinstance(result, MotionFailure) and "outside" in result.reason
     with pytest.raises(ValueError, match="unknown planner"):
