@@ -36,7 +36,7 @@ from torch import nn
 from learned.backbones import build_backbone, parse_backbone
 from learned.encoders import InputEncoder, gather_positions, masked_mean, pack_segments
 from learned.features import Batch, FeatureConfig, Vocab
-from learned.packing import PrefixCache, is_causal, packed_forward
+from learned.packing import PrefixCache, flat_index, is_causal, packed_forward
 from learned.policy import Policy
 from symplan.errors import InputError
 
@@ -119,8 +119,7 @@ def _node_layers_on_tokens(layers: nn.ModuleList, node_hidden: torch.Tensor,
     real = mask.reshape(-1)
     slots = torch.nonzero(real).squeeze(-1)  # each real node's slot in [rows * width]
     # Row r's slot j: its node's place among the real ones (0 for padding, masked as a key).
-    place = real.cumsum(0).view(rows, width) - 1
-    table = torch.where(mask, place, torch.zeros_like(place))
+    table = flat_index(mask, 0)
     bias = torch.zeros(rows, 1, 1, width, dtype=node_hidden.dtype, device=node_hidden.device)
     bias = bias.masked_fill(~mask[:, None, None, :], torch.finfo(node_hidden.dtype).min)
     x = node_hidden.reshape(-1, d).index_select(0, slots)

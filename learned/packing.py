@@ -87,7 +87,7 @@ def pack_layout(goal_ids: Sequence[Sequence[int]], history_ids: Sequence[Sequenc
 
 
 # -- flat tokens ------------------------------------------------------------------------------
-def _flat_index(mask: torch.Tensor, offset: int) -> torch.Tensor:
+def flat_index(mask: torch.Tensor, offset: int) -> torch.Tensor:
     """``[R, L]``: each real slot's place in ``x[mask]`` (row-major), plus ``offset``; 0 for
     padding. Masks here are front-aligned: a row's real slots come first."""
     index = mask.reshape(-1).cumsum(0).view(mask.shape) - 1 + offset
@@ -149,17 +149,17 @@ def packed_forward(backbone: nn.Module, goal: torch.Tensor, goal_mask: torch.Ten
     goal_mask = goal_mask[rep]
     chunks = [goal[rep][goal_mask]]
     goal_len = goal_mask.sum(1)
-    parts = [(_flat_index(goal_mask, 0), goal_len)]
+    parts = [(flat_index(goal_mask, 0), goal_len)]
     if history is not None:
         history_mask = history_mask[rep]
-        parts.append((_flat_index(history_mask, chunks[0].shape[0]), history_mask.sum(1)))
+        parts.append((flat_index(history_mask, chunks[0].shape[0]), history_mask.sum(1)))
         chunks.append(history[rep][history_mask])
     n_prefix = sum(c.shape[0] for c in chunks)
     chunks.append(nodes[node_mask])
     embeds = torch.cat(chunks)
     prefix, prefix_len = _concat(parts)  # [U, P] token indices of each unit's prefix
     count = node_mask.sum(1)
-    node_index = _flat_index(node_mask, n_prefix)
+    node_index = flat_index(node_mask, n_prefix)
     ends = goal_len[unit] + reads  # the prefix length each step reads
     sequence, length = _concat([(prefix[unit], ends), (node_index, count)])
 
