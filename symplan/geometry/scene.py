@@ -938,7 +938,7 @@ def _blocks_lanes(spot: tuple[float, float, float], shape: ItemShape,
     return False
 
 
-STACKABLE = ("disc", "box", "tray", "cushion")
+STACKABLE = ("box", "tray", "cushion")
 
 
 def _stack_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape, accept

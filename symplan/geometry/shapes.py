@@ -212,10 +212,6 @@ def item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
         r = min(sx, sy) / 2
         parts = _dish_parts(r, sz, color)
         grasps = _dish_grasps(r, sz / 2, sz)
-    elif family == "disc":
-        r = min(sx, sy) / 2
-        parts = [cylinder(r, sz, color=color)]
-        grasps = _rim_grasps(r, 0.0, sz)
     elif family == "cylinder":
         r = min(min(sx, sy) / 2, GRIPPABLE / 2)
         parts = [cylinder(r, sz, color=color)]
@@ -381,20 +377,6 @@ def _handle_end_grasps(width: float, point) -> list[Grasp]:
     c, s = math.cos(BOX_PITCH), math.sin(BOX_PITCH)
     return _pair(point, (c, 0.0, -s), (0, 1, 0), width,
                  f"end-p{round(math.degrees(BOX_PITCH))}")
-
-
-def _rim_grasps(radius: float, z: float, thickness: float, n: int = 8) -> list[Grasp]:
-    """Horizontal approaches at the rim of a flat disc, fingers closing vertically."""
-    if thickness > MAX_GRASP_WIDTH:
-        return []
-    depth = min(0.025, radius / 2)
-    out: list[Grasp] = []
-    for k in range(n):
-        th = 2 * math.pi * k / n
-        d = (math.cos(th), math.sin(th))
-        point = ((radius - depth) * d[0], (radius - depth) * d[1], z)
-        out += _pair(point, (-d[0], -d[1], 0), (0, 0, 1), thickness, f"rim{k}")
-    return out
 
 
 DISH_WALL = 0.01  # radial thickness of a dish's rim wall
