@@ -47,6 +47,14 @@ def _oracle():
     return world, state, goal, plan
 
 
+def _solve_ground(monkeypatch, executor: type, *extra: str) -> int:
+    """``symplan solve household GOAL --ground`` with ``executor`` standing in for the real one."""
+    import symplan.geometry.executor as executor_module
+
+    monkeypatch.setattr(executor_module, "GroundedExecutor", executor)
+    return main(["solve", "household", GOAL, "--scene", "1", "--seed", "7", "--ground", *extra])
+
+
 def test_solve_ground_reports_each_action_and_writes_the_plan_carried_out(tmp_path, capsys):
     plan_file = tmp_path / "plan.txt"
     code = main(["solve", "household", GOAL, "--scene", "1", "--seed", "7", "--ground",
@@ -81,12 +89,8 @@ class NoSpaceOnce(ScriptedExecutor):
 
 def test_cli_replans_after_no_space_and_writes_the_plan_carried_out(tmp_path, capsys,
                                                                      monkeypatch):
-    import symplan.geometry.executor as executor_module
-
-    monkeypatch.setattr(executor_module, "GroundedExecutor", NoSpaceOnce)
     plan_file = tmp_path / "plan.txt"
-    code = main(["solve", "household", GOAL, "--scene", "1", "--seed", "7", "--ground",
-                 "--plan-file", str(plan_file)])
+    code = _solve_ground(monkeypatch, NoSpaceOnce, "--plan-file", str(plan_file))
     out = capsys.readouterr().out
     assert code == 0, out
     assert "FAILED  (putback milk_1 kitchentable_1 left)  no_space" in out
@@ -218,12 +222,9 @@ class NothingFits(ScriptedExecutor):
 
 
 def test_cli_exits_1_when_the_replanning_cannot_get_around(tmp_path, capsys, monkeypatch):
-    import symplan.geometry.executor as executor_module
-
-    monkeypatch.setattr(executor_module, "GroundedExecutor", NothingFits)
     plan_file = tmp_path / "plan.txt"
-    code = main(["solve", "household", GOAL, "--scene", "1", "--seed", "7", "--ground",
-                 "--max-replans", "3", "--plan-file", str(plan_file)])
+    code = _solve_ground(monkeypatch, NothingFits, "--max-replans", "3", "--plan-file",
+                         str(plan_file))
     captured = capsys.readouterr()
     assert code == 1
     assert "FAILED  (putback milk_1 kitchentable_1 left)  no_space" in captured.out
@@ -235,11 +236,7 @@ def test_cli_exits_1_when_the_replanning_cannot_get_around(tmp_path, capsys, mon
 def test_cli_json_carries_the_grounded_run(capsys, monkeypatch):
     import json
 
-    import symplan.geometry.executor as executor_module
-
-    monkeypatch.setattr(executor_module, "GroundedExecutor", NoSpaceOnce)
-    code = main(["solve", "household", GOAL, "--scene", "1", "--seed", "7", "--ground",
-                 "--json"])
+    code = _solve_ground(monkeypatch, NoSpaceOnce, "--json")
     captured = capsys.readouterr()
     assert code == 0
     data = json.loads(captured.out)  # JSON alone on stdout, the report on stderr
