@@ -21,6 +21,12 @@ episodes per CPU second (this process and its workers, all threads) and decision
 second, with the mean steps and refused fraction. ``--root`` imports the code from another
 checkout (``git archive HEAD | tar -x -C DIR``) for before/after runs; a tree without rollout
 workers runs ``--workers 1`` only.
+
+``--profile``: instead, one rollout per case (one worker, ``--episodes`` episodes of seed 0,
+after one untimed episode that loads the layouts) with the CPU time of this thread spent in
+each stage of a decision, per decision: the transformer forward, the node layers, the node
+encoder, the cache's bookkeeping, the heads, the env's step and its parts, featurisation,
+task sampling and the oracle. A stage's time includes the stages it calls (indented).
 """
 
 from __future__ import annotations
@@ -63,6 +69,72 @@ def time_rollouts(rollout, policy, tokenizer, factory, split: str, episodes: int
             "refused": statistics.mean(refused)}
 
 
+# (label, module, attribute path): the stages ``--profile`` times, parents before children.
+STAGES = (
+    ("policy encoding (all)", "learned.lid", "LIDPolicy.encode_cached"),
+    ("  GPT-2 forward + cache", "learned.packing", "PrefixCache.step"),
+    ("    GPT-2 forward", "learned.packing", "forward"),
+    ("  node layers + pooling", "learned.lid", "LIDPolicy._readout"),
+    ("  node encoder", "learned.encoders", "InputEncoder.encode_nodes"),
+    ("heads (decode, redraws)", "learned.heads", "ActionHeads.decode"),
+    ("env step (all)", "symplan.envs.household", "HouseholdEnv.advance"),
+    ("env step (all, step API)", "symplan.envs.household", "HouseholdEnv.step"),
+    ("  observe", "symplan.world.simulator", "HouseholdWorld.observe"),
+    ("  apply", "symplan.world.simulator", "HouseholdWorld.apply"),
+    ("  complete the action", "symplan.world.simulator", "HouseholdWorld.complete"),
+    ("  goal counts", "symplan.world.simulator", "HouseholdWorld.goal_counts"),
+    ("  Gymnasium observation", "symplan.envs.household", "encode_observation"),
+    ("  info observation dict", "symplan.envs.household", "observation_dict"),
+    ("featurise: observation -> step", "learned.evaluate", "step_from_observation"),
+    ("featurise: dicts -> step", "learned.evaluate", "step_from_view"),
+    ("featurise: tokens, node arrays", "learned.features", "Featurizer.encode_all"),
+    ("featurise: collate", "learned.evaluate", "collate"),
+    ("task sampling", "symplan.world.tasks", "TaskSampler.task"),
+    ("env reset", "symplan.envs.household", "HouseholdEnv.reset"),
+    ("oracle plans (successes)", "symplan.world.expert", "oracle_plan"),
+)
+
+
+def profile_rollout(rollout, policy, tokenizer, factory, split: str, episodes: int,
+                    parallel: int) -> tuple[list[tuple[str, float]], float, int]:
+    """Thread CPU seconds per stage (``STAGES``), the rollout's total and its decision count."""
+    import importlib
+
+    spent: dict[str, float] = {}
+    undo = []
+    for label, module_name, path in STAGES:
+        owner = importlib.import_module(module_name)
+        *outer, name = path.split(".")
+        for part in outer:
+            owner = getattr(owner, part, None)
+        if owner is None or not callable(getattr(owner, name, None)):
+            continue  # not in this tree
+        original = getattr(owner, name)
+        spent[label] = 0.0
+
+        def timed(*args, _f=original, _label=label, **kwargs):
+            start = time.thread_time()
+            try:
+                return _f(*args, **kwargs)
+            finally:
+                spent[_label] += time.thread_time() - start
+
+        setattr(owner, name, timed)
+        undo.append((owner, name, original))
+    try:
+        rollout(policy, tokenizer, factory, split, 1, [99], parallel=1)  # layouts load
+        for label in spent:
+            spent[label] = 0.0
+        start = time.thread_time()
+        outcomes = rollout(policy, tokenizer, factory, split, episodes, [0], parallel=parallel)
+        total = time.thread_time() - start
+    finally:
+        for owner, name, original in reversed(undo):
+            setattr(owner, name, original)
+    rows = [(label, seconds) for label, seconds in spent.items() if seconds > 0]
+    return rows, total, sum(o.steps for o in outcomes)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", required=True, help="a collect-expert output directory "
@@ -75,6 +147,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1, help="torch threads (workers: 1)")
     parser.add_argument("--root", default=None, help="import the code from this checkout")
+    parser.add_argument("--profile", action="store_true",
+                        help="print CPU time per decision by stage instead (one worker)")
     args = parser.parse_args()
     root = Path(args.root).resolve() if args.root else Path(__file__).resolve().parent.parent
     sys.path.insert(0, str(root))
@@ -103,6 +177,18 @@ def main() -> None:
     if args.run:
         trained, trained_tokenizer = load_policy(policy_dir(args.run))
         cases.append((f"trained: {args.run}", trained, trained_tokenizer))
+    if args.profile:
+        for label, policy, tok in cases:
+            policy.eval()
+            rows, total, steps = profile_rollout(rollout, policy, tok, household_env_factory(),
+                                                 args.split, args.episodes, args.parallel)
+            print(f"\n{label}: {steps} decisions, {1000 * total / steps:.2f} ms of CPU each "
+                  f"(code: {root})\n")
+            print("| stage | ms per decision | share |")
+            print("| --- | ---: | ---: |")
+            for stage, seconds in rows:
+                print(f"| {stage} | {1000 * seconds / steps:.3f} | {seconds / total:.0%} |")
+        return
     print(f"code: {root}; split {args.split}, {args.episodes} episodes x {args.repeats} "
           f"repeats, parallel {args.parallel}, torch threads {torch.get_num_threads()}\n")
     print("| policy | workers | episodes/s | episodes per CPU-s | decisions/s | steps/episode "

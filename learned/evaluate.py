@@ -12,7 +12,11 @@ unchanged by a failure, so a greedy policy would repeat the rejected action unti
 limit, and a peaked distribution would mostly draw it again. Sampling uses one seeded stream
 per episode (``episode_rng``), so an evaluation is deterministic and its outcomes do not depend
 on which episodes share a batch or a process. A refused action changes nothing the policy reads,
-so the next decision reuses the step's encoding and runs only the heads again.
+so the next decision reuses the step's encoding and runs only the heads again. An env with
+``advance`` (the household's) is stepped through it and its world ``Observation`` read
+directly (``step_from_observation``): the same transitions and inputs as ``step`` and its
+observation dicts (tested), without building the Gymnasium observation and info that the
+policy never reads.
 
 Tasks: evaluation seed ``s``, episode ``e`` is task ``e`` of the split's stream with seed ``s``
 (``env.sampler.task(split, e, s)``), the very task ``symplan collect-expert household --split
@@ -26,6 +30,8 @@ can share (``oracle_cache``).
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import json
 import time
 import zlib
@@ -38,7 +44,14 @@ import torch
 from torch.nn.utils.rnn import pad_sequence
 
 from learned.data import collector_paused
-from learned.features import Featurizer, TextEncoder, collate, step_from_view
+from learned.features import (
+    Featurizer,
+    StepInput,
+    TextEncoder,
+    collate,
+    step_from_observation,
+    step_from_view,
+)
 from learned.heads import NO_OBJECT
 from learned.metrics import (
     SPLITS,
@@ -155,8 +168,8 @@ class _Live:
     seed: int
     episode: int
     goal: str
-    view: dict
-    info: dict
+    view: object  # the observation dict of ``info``, or the world's Observation (``lean``)
+    info: dict | None  # the last step's info (None: ``lean``, read off the env)
     oracle: Callable[[], int]
     task_key: str
     rng: np.random.Generator
@@ -171,10 +184,47 @@ class _Live:
     context: torch.Tensor | None = None
     nodes: torch.Tensor | None = None
     node_ids: list[str] = field(default_factory=list)
+    lean: bool = False  # stepped through ``env.advance`` (see ``_roll``)
 
     @property
     def key(self) -> tuple[int, int]:
         return (self.seed, self.episode)
+
+    def step_input(self, nodes: dict) -> StepInput:
+        if self.lean:
+            return step_from_observation(self.goal, self.view, self.history, self.agent_position,
+                                         nodes)
+        return step_from_view(self.goal, self.view["nodes"], self.view["edges"], self.history,
+                              self.agent_position)
+
+    def act(self, action: str) -> tuple[bool, bool]:
+        """Step the env: (whether the world accepted the action, whether the episode ended)."""
+        env = self.env
+        if self.lean:
+            valid, terminated, truncated = env.advance(action)
+            if valid:
+                self.view, self.agent_position = env.observation, env.agent_position
+        else:
+            obs, _, terminated, truncated, info = env.step(action)
+            self.view, self.info = info["observation"], info
+            self.agent_position = obs.get("agent_position")
+            valid = info.get("action_valid", True)
+        return valid, terminated or truncated
+
+    def result(self) -> tuple[bool, float]:
+        """(success, goal progress) after the last step."""
+        if self.lean:
+            return bool(self.env.success), float(self.env.progress)
+        return bool(self.info["success"]), float(self.info["goal_progress"])
+
+
+def _lean(env) -> bool:
+    """Whether the env offers ``advance`` (``symplan.envs.HouseholdEnv``): ``step``'s
+    transition without building its Gymnasium observation and info, which the policy does not
+    read (it reads the world's ``Observation``, ``env.observation``) and which cost two thirds
+    as much as the world's own work of a step. Such an env is stepped through it: the same
+    episodes (tested)."""
+    return callable(getattr(env, "advance", None)) and hasattr(env, "observation")
 
 
 def _encode(policy: Policy, batch, prefixes, keys: list) -> tuple[torch.Tensor, torch.Tensor]:
@@ -203,6 +253,27 @@ def _draws(rows: Sequence[_Live], sample: Sequence[bool], slots: int) -> torch.T
     return torch.from_numpy(out)
 
 
+@contextlib.contextmanager
+def heap_frozen() -> Iterator[None]:
+    """Every object alive now left out of the cycle collector's traversals until the block
+    ends (``gc.freeze``), unless something froze objects already (then nothing changes).
+
+    A lock step runs with the collector paused (``collector_paused``) and the collection that
+    follows traverses what survived it, and now and then everything the process holds: the
+    model, the tokenizer, the layouts' worlds. None of that becomes garbage during a rollout;
+    frozen, it costs the collections nothing (collections took about 4% of a trained
+    policy's rollout, a third of that once frozen). Collecting is otherwise unchanged, so what
+    the rollout computes is too."""
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 Tasks = Iterator[tuple[int, int]]  # (seed, episode) pairs still to run
 Emit = Callable[[EpisodeOutcome, str, int], None]  # (outcome, task key, oracle length)
 
@@ -224,6 +295,7 @@ def _roll(policy: Policy, tokenizer, make_env: EnvFactory, split: str, tasks: Ta
     # A causal LID policy keeps each episode's goal and history outputs between steps.
     prefixes = policy.new_cache() if use_cache else None
     planning: dict = {}  # the oracle's planning context per layout
+    node_cache: dict = {}  # the policy's view of each world node seen (``step_from_observation``)
 
     def start(env) -> _Live | None:
         seed_episode = next(tasks, None)
@@ -234,14 +306,16 @@ def _roll(policy: Policy, tokenizer, make_env: EnvFactory, split: str, tasks: Ta
         obs, info = env.reset(seed=seed, options={"task": task})
         given = info.get("oracle_plan_length")
         oracle = (lambda: given) if given is not None else household_oracle(env, planning)
-        return _Live(env, seed, episode, str(obs["goal"]), info["observation"], info, oracle,
-                     _task_key(task), episode_rng(split, seed, episode),
-                     agent_position=obs.get("agent_position"))
+        lean = _lean(env)
+        return _Live(env, seed, episode, str(obs["goal"]),
+                     env.observation if lean else info["observation"], None if lean else info,
+                     oracle, _task_key(task), episode_rng(split, seed, episode),
+                     agent_position=obs.get("agent_position"), lean=lean)
 
     def finish(item: _Live) -> None:
         units = sum(p.count for p in parse_goal(item.goal))
-        success = bool(item.info["success"])
-        sat = units if success else int(round(float(item.info["goal_progress"]) * units))
+        success, progress = item.result()
+        sat = units if success else int(round(progress * units))
         oracle = -1
         if success:
             if item.task_key not in oracle_lengths:
@@ -263,9 +337,7 @@ def _roll(policy: Policy, tokenizer, make_env: EnvFactory, split: str, tasks: Ta
         with collector_paused():
             changed = [x for x in live if x.context is None]
             if changed:
-                steps = featurizer.encode_all([step_from_view(
-                    x.goal, x.view["nodes"], x.view["edges"], x.history, x.agent_position)
-                    for x in changed])
+                steps = featurizer.encode_all([x.step_input(node_cache) for x in changed])
                 batch = collate(steps, len(vocab.states), vocab.max_arity)
                 with torch.no_grad():
                     context, nodes = _encode(policy, batch, prefixes, [x.key for x in changed])
@@ -296,11 +368,9 @@ def _roll(policy: Policy, tokenizer, make_env: EnvFactory, split: str, tasks: Ta
             still: list[_Live] = []
             for item, (v, ids) in zip(live, chosen, strict=True):
                 text = action_text(vocab.verbs[v], ids)
-                obs, _, terminated, truncated, info = item.env.step(text)
+                valid, ended = item.act(text)
                 item.steps += 1
-                item.view, item.info = info["observation"], info
-                item.agent_position = obs.get("agent_position")
-                item.last_failed = not info.get("action_valid", True)
+                item.last_failed = not valid
                 if item.last_failed:
                     item.failed += 1
                     item.rejected.add(text)
@@ -310,7 +380,7 @@ def _roll(policy: Policy, tokenizer, make_env: EnvFactory, split: str, tasks: Ta
                     item.context = item.nodes = None  # the state moved: encode it afresh
                 if not reuse:
                     item.context = item.nodes = None
-                if terminated or truncated or item.steps >= limit:
+                if ended or item.steps >= limit:
                     finish(item)
                     item = start(item.env)
                 if item is not None:
@@ -356,8 +426,9 @@ def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episode
 
     workers = max(1, min(workers, len(todo)))
     if workers == 1:
-        _roll(policy, tokenizer, make_env, split, iter(todo), limit, parallel, use_cache,
-              cache.lengths, emit, reuse)
+        with heap_frozen():
+            _roll(policy, tokenizer, make_env, split, iter(todo), limit, parallel, use_cache,
+                  cache.lengths, emit, reuse)
     else:
         from learned.rollout_workers import run_workers
 
@@ -370,7 +441,8 @@ def rollout(policy: Policy, tokenizer, make_env: EnvFactory, split: str, episode
             _roll(policy, tokenizer, make_env, split, tasks, limit, share, use_cache,
                   dict(cache.lengths), send, reuse)
 
-        run_workers(work, todo, workers, emit)
+        with heap_frozen():  # before the fork: the workers inherit the frozen heap
+            run_workers(work, todo, workers, emit)
     done.sort(key=lambda o: (o.seed, o.episode))
     return done
 

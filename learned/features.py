@@ -224,7 +224,10 @@ class Featurizer:
         nodes = list(step.nodes)
         if len(nodes) <= self.config.max_nodes:
             return nodes
-        agent = np.asarray(step.agent_position or (0.0, 0.0, 0.0))
+        # A position may be an array (the env's): its truth value would be ambiguous.
+        position = step.agent_position
+        agent = np.asarray(position if position is not None and len(position)
+                           else (0.0, 0.0, 0.0))
         # Keep held objects first, then the nearest; preserve the observation's order after.
         def priority(item: tuple[int, Node]) -> tuple[int, float]:
             n = item[1]
@@ -432,6 +435,57 @@ def step_from_view(goal: str, nodes: Sequence[dict], edges: Sequence[dict],
                      agent_position=agent_position, held=frozenset(held), near=frozenset(near),
                      action_verb=action_verb, action_objects=tuple(action_objects),
                      history_offset=history_offset)
+
+
+NodeCache = dict  # id(world node) -> (world node, its policy Node or None (the agent), centre)
+NODE_CACHE_SIZE = 50_000
+
+
+def step_from_observation(goal: str, observation, history: Iterable[PastAction],
+                          agent_position: Sequence[float] | None = None,
+                          cache: NodeCache | None = None) -> StepInput:
+    """``step_from_view`` on the world's ``Observation`` itself (``symplan.world.observation``:
+    nodes with ``fields``, edges with ``source``/``relation``/``target``) instead of its dicts
+    (``Observation.to_dict()``): the same step (tested), without the dicts that the env would
+    build for it at every step.
+
+    ``cache``: a dict kept across steps; the world hands out the same node objects for what
+    did not change, so most of a step's nodes were converted at an earlier step. An entry
+    keeps its world node alive, so its id cannot be reused meanwhile."""
+    agent_id = None
+    kept = []
+    if cache is not None and len(cache) > NODE_CACHE_SIZE:
+        cache.clear()
+    for n in observation.nodes:
+        entry = cache.get(id(n)) if cache is not None else None
+        if entry is None or entry[0] is not n:
+            node_id, cls, category, states, center, size, _ = n.fields
+            policy_node = None if category == AGENT_CATEGORY else Node(
+                node_id, cls, states or (), center or _ZERO3, size or _ZERO3)
+            entry = (n, policy_node, center)
+            if cache is not None:
+                cache[id(n)] = entry
+        if entry[1] is None:
+            agent_id = n.id
+            if agent_position is None:
+                agent_position = entry[2]
+            continue
+        kept.append(entry[1])
+    held, near = set(), set()
+    if agent_id is not None:
+        for e in observation.edges:
+            if e.source == agent_id:
+                other = e.target
+            elif e.target == agent_id:
+                other = e.source
+            else:
+                continue
+            if e.relation in HOLD_RELATIONS:
+                held.add(other)
+            elif e.relation == "CLOSE":
+                near.add(other)
+    return StepInput(goal=goal, history=tuple(history), nodes=tuple(kept),
+                     agent_position=agent_position, held=frozenset(held), near=frozenset(near))
 
 
 def describe(step: StepInput) -> str:

@@ -33,6 +33,17 @@ Work = Callable[[Tasks, Emit], None]
 POLL_S = 0.5  # how often the parent checks that its workers are alive while it waits
 
 
+def usable_workers(episodes: int) -> int:
+    """The default worker count: the CPUs this process may run on (``os.sched_getaffinity``,
+    which a container's or ``taskset``'s limit narrows; ``os.cpu_count`` where it does not
+    exist), at most ``episodes``, and 1 without the 'fork' start method."""
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    affinity = getattr(os, "sched_getaffinity", None)
+    cpus = len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+    return max(1, min(cpus, episodes))
+
+
 def run_workers(work: Work, todo: list[tuple[int, int]], workers: int, emit: Emit) -> None:
     """Run ``work(tasks, send)`` in ``workers`` forked processes over the episodes of ``todo``
     (each taken by exactly one worker); ``emit`` every outcome they send, in this process.

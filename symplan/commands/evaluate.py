@@ -13,8 +13,8 @@ EXIT_CODES_HELP = """exit codes:
   36  usage error, or the learned extra is not installed
   130 interrupted (Ctrl-C): the workers are stopped and the split's files are not written
 
-example:
-  symplan evaluate runs/s0 --split zero-shot --episodes 100 --seeds 5 --workers 2
+example (one worker process per usable CPU unless --workers says otherwise):
+  symplan evaluate runs/s0 --split zero-shot --episodes 100 --seeds 5
 """
 SPLITS = ("normal", "abnormal-init", "zero-shot", "abnormal-zero-shot")
 
@@ -39,9 +39,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="episodes stepped together, per worker (default 64)")
     p.add_argument("--threads", type=int, default=None,
                    help="torch intra-op threads (with --workers 1)")
-    p.add_argument("--workers", type=int, default=1,
+    p.add_argument("--workers", type=int, default=None,
                    help="processes rolling out disjoint episodes, one torch thread each "
-                   "(default 1; the results do not depend on it)")
+                   "(default: the usable CPUs, at most the episodes; the results do not "
+                   "depend on it)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(run=run)
@@ -50,7 +51,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     splits = SPLITS if args.split == "all" else tuple(s.strip() for s in args.split.split(","))
     for option in ("workers", "parallel"):
-        if getattr(args, option) < 1:
+        if getattr(args, option) is not None and getattr(args, option) < 1:
             raise UsageError(f"--{option} must be at least 1, got {getattr(args, option)}",
                              f"--{option}")
     unknown = [s for s in splits if s not in SPLITS]
@@ -62,9 +63,12 @@ def run(args: argparse.Namespace) -> int:
 
         from learned.backbones import prepare_runtime
         from learned.evaluate import evaluate_run
+        from learned.rollout_workers import usable_workers
     except ModuleNotFoundError as err:
         raise missing_extra("symplan evaluate", "learned", err) from None
     prepare_runtime(args.threads)
+    workers = args.workers if args.workers is not None else usable_workers(
+        args.episodes * args.seeds)
     result = None
     for split in splits:
         bar = tqdm(total=args.episodes * args.seeds, unit="episode", desc=split,
@@ -76,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             result = evaluate_run(args.run_dir, split, args.episodes, args.seeds, limit=args.limit,
                                   parallel=args.parallel, progress=progress,
-                                  workers=args.workers)
+                                  workers=workers)
         finally:
             bar.close()
     assert result is not None

@@ -107,14 +107,19 @@ def encode_observation(obs: Observation, goal_text: str, cache: NodeCache | None
             kinds.append(_RELATION_INDEX[e.relation])
     links = np.array(links, dtype=np.int64).reshape(-1, 2)
     kinds = np.array(kinds, dtype=np.int64)
-    agent = next((n.center for n in nodes if n.category == "agent"), (0.0, 0.0, 0.0))
     return {
         "goal": goal_text,
         "graph": spaces.GraphInstance(feats, kinds, links),
         "node_ids": tuple(index),
         "node_classes": tuple(n.class_name for n in nodes),
-        "agent_position": np.array([agent[0], agent[1], 0.0], dtype=np.float32),
+        "agent_position": agent_position(obs),
     }
+
+
+def agent_position(obs: Observation) -> np.ndarray:
+    """The observation's ``agent_position``: the agent node's x, y and 0, float32."""
+    agent = next((n.center for n in obs.nodes if n.category == "agent"), (0.0, 0.0, 0.0))
+    return np.array([agent[0], agent[1], 0.0], dtype=np.float32)
 
 
 def _copied(obs: dict[str, Any]) -> dict[str, Any]:
@@ -173,9 +178,10 @@ class HouseholdEnv(gym.Env):
         self.progress = 0.0
         # Node feature rows, reused across steps and episodes.
         self._node_cache: NodeCache = {}
-        # The current observation in Gymnasium form and whether the goal holds, kept for the
-        # steps that change nothing; callers get copies (they may change what they get).
-        self._obs: dict[str, Any] = {}
+        # The current observation in Gymnasium form (None: not built since the state moved)
+        # and whether the goal holds, kept for the steps that change nothing; callers get
+        # copies (they may change what they get).
+        self._obs: dict[str, Any] | None = None
         self._success = False
 
     # ------------------------------------------------------------------ API
@@ -196,6 +202,36 @@ class HouseholdEnv(gym.Env):
         return _copied(self._obs), self._info(success, True, "", "")
 
     def step(self, action: Any) -> tuple[dict, float, bool, bool, dict]:
+        before = self.progress
+        valid, reason, executed, terminated, truncated = self._advance(action)
+        if self._obs is None:
+            self._obs = encode_observation(self.observation, self.goal_text, self._node_cache)
+        info = self._info(self._success, valid, reason, executed)
+        return (_copied(self._obs), self.progress - before, terminated, truncated, info)
+
+    def advance(self, action: Any) -> tuple[bool, bool, bool]:
+        """``step`` without building what it returns: ``(action_valid, terminated,
+        truncated)``, the rest read off the env (``observation``, ``progress``, ``success``,
+        ``steps``). The same transition as ``step`` (tested). For a caller that reads the
+        world's ``Observation`` itself, as the policy evaluation does
+        (``learned/evaluate.py``): the Gymnasium observation and the info dict, which it
+        would not read, cost two thirds as much as the world's own work of a step."""
+        valid, _, _, terminated, truncated = self._advance(action)
+        return valid, terminated, truncated
+
+    @property
+    def success(self) -> bool:
+        """Whether the goal holds in the current state."""
+        return self._success
+
+    @property
+    def agent_position(self) -> np.ndarray:
+        """The current observation's ``agent_position`` (see the module docstring)."""
+        return agent_position(self.observation)
+
+    def _advance(self, action: Any) -> tuple[bool, str, str, bool, bool]:
+        """Apply ``action``: (valid, reason, executed, terminated, truncated). A state change
+        leaves the Gymnasium observation to ``step`` (``_obs`` None until it is built)."""
         if self.state is None:
             raise RuntimeError("call reset() before step()")
         valid, reason, executed = True, "", ""
@@ -207,7 +243,6 @@ class HouseholdEnv(gym.Env):
         except InfeasibleAction as err:
             valid, reason = False, err.reason
         self.steps += 1
-        before = self.progress
         if valid:
             counts = self.world.goal_counts(self.state, self.goal)
             units = self.goal.units
@@ -215,14 +250,11 @@ class HouseholdEnv(gym.Env):
             self._success = all(n == p.count
                                 for n, p in zip(counts, self.goal.predicates, strict=True))
             self.observation = self.world.observe(self.state)
-            self._obs = encode_observation(self.observation, self.goal_text, self._node_cache)
+            self._obs = None
         # else: a refused action left the state as it was, and with it the goal's progress and
         # the observation (states are values): nothing to recompute.
         success = self._success
-        terminated = success
-        truncated = not success and self.steps >= self.max_steps
-        info = self._info(success, valid, reason, executed)
-        return (_copied(self._obs), self.progress - before, terminated, truncated, info)
+        return valid, reason, executed, success, not success and self.steps >= self.max_steps
 
     def render(self) -> str | None:
         if self.render_mode != "ansi" or self.observation is None:
