@@ -816,23 +816,16 @@ def hand_lanes(shape: ItemShape, y: float, hy: float) -> tuple[Lane, ...]:
     wine glass comes out over a plate, not over a bowl)."""
     if shape.family == "dish":
         return ((y - hy - DISH_LANE, y + hy, 0.0), (y - hy, y + hy + DISH_LANE, 0.0))
-    level = upright = None
-    for g in shape.grasps:
-        a, closing = g.approach, g.item_T_grasp[:3, 1]
-        if abs(a[2]) > 0.1:
-            continue
-        height = float(g.item_T_grasp[2, 3]) + shape.size[2] / 2
-        if abs(closing[2]) < 0.1:
-            level = max(level if level is not None else 0.0, height - UNDER_LEVEL_HAND)
-        elif abs(closing[2]) > 0.9 and height >= UNDER_UPRIGHT_HAND:
-            # (lower, the upright palm would be in the shelf: no lane of its own)
-            upright = max(upright if upright is not None else 0.0, height - UNDER_UPRIGHT_HAND)
+    level_top, upright_top = shape.front_grasp_tops
     lanes: list[Lane] = []
-    if upright is not None:
+    # (an upright grasp lower than the palm's reach under it would put the palm in the
+    # shelf: no lane of its own)
+    if upright_top is not None and upright_top >= UNDER_UPRIGHT_HAND:
         half = max(hy, NARROW_LANE / 2)
-        lanes.append((y - half, y + half, min(upright, PASS_OVER)))
+        lanes.append((y - half, y + half, min(upright_top - UNDER_UPRIGHT_HAND, PASS_OVER)))
+    level = 0.0 if level_top is None else max(level_top - UNDER_LEVEL_HAND, 0.0)
     half = max(hy, LANE / 2)
-    lanes.append((y - half, y + half, min(max(level or 0.0, 0.0), PASS_OVER)))
+    lanes.append((y - half, y + half, min(level, PASS_OVER)))
     return tuple(lanes)
 
 

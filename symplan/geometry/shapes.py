@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 import trimesh
@@ -187,13 +187,37 @@ class ItemShape:
     def footprint_radius(self) -> float:
         return math.hypot(self.size[0], self.size[1]) / 2
 
+    @cached_property
+    def front_grasp_tops(self) -> tuple[float | None, float | None]:
+        """How high above the item's bottom the highest level grasp (approach horizontal)
+        takes it, with the fingers closing horizontally / vertically (None: no such grasp).
+        The scene's hand lanes depend on nothing else of the grasps; computed once, since a
+        crowded shelf asks for them at every candidate spot."""
+        level = upright = None
+        for g in self.grasps:
+            a, closing = g.approach, g.item_T_grasp[:3, 1]
+            if abs(a[2]) > 0.1:
+                continue
+            height = float(g.item_T_grasp[2, 3]) + self.size[2] / 2
+            if abs(closing[2]) < 0.1:
+                level = height if level is None else max(level, height)
+            elif abs(closing[2]) > 0.9:
+                upright = height if upright is None else max(upright, height)
+        return level, upright
+
 
 def item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
     """The generated shape of an item of class ``cls`` whose bounding box is ``size``.
 
     The item frame has its origin at the bounding-box centre, z up; the item rests on its
-    bottom face (z = -size_z / 2).
+    bottom face (z = -size_z / 2). Shapes are immutable and made once per class and size: a
+    scene build asks for each of its items' shapes, and a shelf's candidates for theirs.
     """
+    return _item_shape(cls, tuple(float(v) for v in size))
+
+
+@lru_cache(maxsize=256)
+def _item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
     family = ITEM_FAMILIES.get(cls, "box")
     sx, sy, sz = size
     if family == "box" and min(size) > MAX_GRASP_WIDTH:

@@ -151,3 +151,17 @@ def test_clients_connect_without_writing_to_stdout(capfd):
     client = connect()
     client.disconnect()
     assert "argv" not in capfd.readouterr().out
+
+
+def test_item_shapes_are_made_once_per_class_and_size():
+    """A build asks for every item's shape and a crowded shelf for its candidates' lanes:
+    a class's shape is made once per size, and its lane floors come from it once."""
+    from symplan.geometry.scene import PASS_OVER, UNDER_LEVEL_HAND, hand_lanes
+
+    glass = item_shape("wineglass", (0.08, 0.08, 0.2))
+    assert item_shape("wineglass", [0.08, 0.08, 0.2]) is glass
+    assert item_shape("wineglass", (0.08, 0.08, 0.21)) is not glass
+    level, _upright = glass.front_grasp_tops
+    # Taken level by its bowl, well above a plate: its lane passes over what is that low.
+    assert level is not None and level - UNDER_LEVEL_HAND >= PASS_OVER
+    assert hand_lanes(glass, 0.0, 0.04)[-1][2] == PASS_OVER

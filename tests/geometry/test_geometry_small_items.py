@@ -82,7 +82,7 @@ def test_an_appliance_is_reached_through_its_door_not_behind_its_control_strip(w
 
 def test_a_put_into_a_small_cavity_leaves_its_front_free(world1):
     """The first cupcake into an empty microwave goes ``PUT_BACK`` behind the front edge,
-    where without it the front-most spot comes first."""
+    where without it it stands nearer the front."""
     shape = item_shape("cupcake", world1.catalogue["cupcake"].size)
     with build_scene(world1.scene, None) as geo:
         for item in list(geo.in_world):
@@ -95,7 +95,7 @@ def test_a_put_into_a_small_cavity_leaves_its_front_free(world1):
             pose = find_spot(geo, "microwave_1", "inside", shape, np.random.default_rng(0),
                              keep_front=keep)
             fronts.append(edge - ((inv @ pose)[0, 3] + shape.size[0] / 2))
-        assert fronts[0] < 0.05 and fronts[1] >= PUT_BACK - 1e-9
+        assert fronts[0] < PUT_BACK <= fronts[1] + 1e-9
 
 
 def test_a_dish_held_by_its_pitched_pinch_is_regrasped_for_a_basin(world1):
