@@ -24,6 +24,28 @@ def toy_setup(toy_data):
 
 
 @pytest.fixture(scope="session")
+def household_lid(toy_setup):
+    """``make(seed)``: a tiny untrained LID scratch policy (block history) over the household
+    verbs, on the toy tokenizer, its weights drawn under ``seed``; for rollout tests in the
+    household env, where what matters is that it acts, not that it acts well."""
+    import torch
+
+    from learned.features import FeatureConfig, Vocab
+    from learned.variants import build_policy
+
+    tokenizer = toy_setup[2]
+    vocab = Vocab.from_counts({"walk": 1, "grab": 1, "putin": 2, "open": 1, "close": 1},
+                              ["open", "closed"])
+
+    def make(seed: int):
+        torch.manual_seed(seed)
+        return build_policy("lid-scratch", "tiny-gpt2:n_layer=1,n_embd=32,n_head=2",
+                            len(tokenizer), vocab, FeatureConfig(history_mode="blocks"))
+
+    return make
+
+
+@pytest.fixture(scope="session")
 def toy_batch(toy_data, toy_setup):
     from learned.data import ParquetSteps
     from learned.features import FeatureConfig, Featurizer, TextEncoder

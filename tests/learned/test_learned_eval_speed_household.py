@@ -154,17 +154,11 @@ def _traced(factory, trace: dict):
     return make
 
 
-def test_lean_rollout_takes_the_actions_of_the_step_api(toy_setup):
+def test_lean_rollout_takes_the_actions_of_the_step_api(toy_setup, household_lid):
     from learned.evaluate import household_env_factory, rollout
-    from learned.features import FeatureConfig, Vocab
-    from learned.variants import build_policy
 
     tokenizer = toy_setup[2]
-    vocab = Vocab.from_counts({"walk": 1, "grab": 1, "putin": 2, "open": 1, "close": 1},
-                              ["open", "closed"])
-    torch.manual_seed(1)
-    policy = build_policy("lid-scratch", "tiny-gpt2:n_layer=1,n_embd=32,n_head=2",
-                          len(tokenizer), vocab, FeatureConfig(history_mode="blocks"))
+    policy = household_lid(1)
     factory = household_env_factory(20)
     traces, runs = [], []
     for wrap in (lambda env: env, _StepOnly):
@@ -193,14 +187,12 @@ def test_heap_frozen_gives_the_heap_back_and_leaves_an_outer_freeze_alone():
 
 
 def test_default_workers_are_the_usable_cpus_and_change_no_result(tmp_path, monkeypatch,
-                                                                  toy_setup):
+                                                                  toy_setup, household_lid):
     import os
 
     import learned.evaluate as evaluate
-    from learned.features import FeatureConfig, Vocab
     from learned.policy import save_policy
     from learned.rollout_workers import usable_workers
-    from learned.variants import build_policy
     from symplan.cli import main
 
     cpus = len(os.sched_getaffinity(0))
@@ -209,11 +201,7 @@ def test_default_workers_are_the_usable_cpus_and_change_no_result(tmp_path, monk
     assert usable_workers(1000) == 3 and usable_workers(2) == 2
 
     tokenizer = toy_setup[2]
-    vocab = Vocab.from_counts({"walk": 1, "grab": 1, "putin": 2, "open": 1, "close": 1},
-                              ["open", "closed"])
-    torch.manual_seed(0)
-    policy = build_policy("lid-scratch", "tiny-gpt2:n_layer=1,n_embd=32,n_head=2",
-                          len(tokenizer), vocab, FeatureConfig(history_mode="blocks"))
+    policy = household_lid(0)
     save_policy(policy, tmp_path / "run" / "policy", tokenizer)
     asked = []
     real = evaluate.evaluate_run

@@ -47,17 +47,11 @@ def test_outcomes_do_not_depend_on_parallel_workers_or_reuse(toy_setup):
     assert [(o.seed, o.episode) for o in base] == [(s, e) for s in (0, 1) for e in range(7)]
 
 
-def test_household_outcomes_are_the_same_with_two_workers(toy_setup):
+def test_household_outcomes_are_the_same_with_two_workers(toy_setup, household_lid):
     from learned.evaluate import household_env_factory, rollout
-    from learned.features import FeatureConfig, Vocab
-    from learned.variants import build_policy
 
     tokenizer = toy_setup[2]
-    vocab = Vocab.from_counts({"walk": 1, "grab": 1, "putin": 2, "open": 1, "close": 1},
-                              ["open", "closed"])
-    torch.manual_seed(0)
-    policy = build_policy("lid-scratch", "tiny-gpt2:n_layer=1,n_embd=32,n_head=2",
-                          len(tokenizer), vocab, FeatureConfig(history_mode="blocks"))
+    policy = household_lid(0)
     runs = [rollout(policy, tokenizer, household_env_factory(12), "normal", 3, [0], limit=12,
                     parallel=p, workers=w) for p, w in ((3, 1), (2, 2))]
     assert runs[0] == runs[1]
