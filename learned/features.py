@@ -402,6 +402,26 @@ _ZERO3 = (0.0, 0.0, 0.0)
 HOLD_RELATIONS = ("HOLDS_RH", "HOLDS_LH")
 
 
+def _agent_flags(agent_id: str | None, edges: Iterable[tuple[str, str, str]]
+                 ) -> tuple[frozenset[str], frozenset[str]]:
+    """The ids the agent holds and is close to, from (source, relation, target) edges: both
+    observation forms (dicts and the world's objects) read the agent's edges this way."""
+    held, near = set(), set()
+    if agent_id is not None:
+        for source, relation, target in edges:
+            if source == agent_id:
+                other = target
+            elif target == agent_id:
+                other = source
+            else:
+                continue
+            if relation in HOLD_RELATIONS:
+                held.add(other)
+            elif relation == "CLOSE":
+                near.add(other)
+    return frozenset(held), frozenset(near)
+
+
 def step_from_view(goal: str, nodes: Sequence[dict], edges: Sequence[dict],
                    history: Iterable[PastAction], agent_position: Sequence[float] | None = None,
                    action_verb: str | None = None, action_objects: Sequence[str] = (),
@@ -422,17 +442,10 @@ def step_from_view(goal: str, nodes: Sequence[dict], edges: Sequence[dict],
             continue
         kept.append(Node(n["id"], n["class_name"], n.get("states") or (),
                          n.get("center") or _ZERO3, n.get("size") or _ZERO3))
-    held, near = set(), set()
-    for e in edges:
-        if agent_id is None or agent_id not in (e["source"], e["target"]):
-            continue
-        other = e["target"] if e["source"] == agent_id else e["source"]
-        if e["relation"] in HOLD_RELATIONS:
-            held.add(other)
-        elif e["relation"] == "CLOSE":
-            near.add(other)
+    held, near = _agent_flags(agent_id, ((e["source"], e["relation"], e["target"])
+                                         for e in edges))
     return StepInput(goal=goal, history=tuple(history), nodes=tuple(kept),
-                     agent_position=agent_position, held=frozenset(held), near=frozenset(near),
+                     agent_position=agent_position, held=held, near=near,
                      action_verb=action_verb, action_objects=tuple(action_objects),
                      history_offset=history_offset)
 
@@ -471,21 +484,10 @@ def step_from_observation(goal: str, observation, history: Iterable[PastAction],
                 agent_position = entry[2]
             continue
         kept.append(entry[1])
-    held, near = set(), set()
-    if agent_id is not None:
-        for e in observation.edges:
-            if e.source == agent_id:
-                other = e.target
-            elif e.target == agent_id:
-                other = e.source
-            else:
-                continue
-            if e.relation in HOLD_RELATIONS:
-                held.add(other)
-            elif e.relation == "CLOSE":
-                near.add(other)
+    held, near = _agent_flags(agent_id, ((e.source, e.relation, e.target)
+                                         for e in observation.edges))
     return StepInput(goal=goal, history=tuple(history), nodes=tuple(kept),
-                     agent_position=agent_position, held=frozenset(held), near=frozenset(near))
+                     agent_position=agent_position, held=held, near=near)
 
 
 def describe(step: StepInput) -> str:

@@ -235,7 +235,7 @@ def _item_shape(cls: str, size: tuple[float, float, float]) -> ItemShape:
     if family == "dish":
         r = min(sx, sy) / 2
         parts = _dish_parts(r, sz, color)
-        grasps = _dish_grasps(r, sz / 2, sz)
+        grasps = _dish_grasps(r, sz)
     elif family == "cylinder":
         r = min(min(sx, sy) / 2, GRIPPABLE / 2)
         parts = [cylinder(r, sz, color=color)]
@@ -434,7 +434,7 @@ def _dish_parts(r: float, height: float, color) -> list[Part]:
     return parts
 
 
-def _dish_grasps(r: float, top: float, height: float, n: int = 8) -> list[Grasp]:
+def _dish_grasps(r: float, height: float, n: int = 8) -> list[Grasp]:
     """Rim pinches from above: the hand comes down over the rim and closes radially across
     the wall, ``DISH_PINCH`` below its top, as a person takes a plate off a shelf by its edge.
     The fingertips (11 mm past the closing line) stay over the dish's floor, and the hand's
@@ -443,6 +443,7 @@ def _dish_grasps(r: float, top: float, height: float, n: int = 8) -> list[Grasp]
     than a plate is pinched nearer its top (``TIP_BELOW``), and too low for a pitched pinch it
     has only the upright ones."""
     rc = r - DISH_WALL / 2
+    top = height / 2  # the rim's top in the item frame (origin at the bounding-box centre)
     pinch = min(DISH_PINCH, height - TIP_BELOW[0] - TIP_CLEAR)
     pinch_pitched = min(DISH_PINCH_PITCHED, height - TIP_BELOW[1] - TIP_CLEAR)
     out: list[Grasp] = []
