@@ -450,13 +450,13 @@ def step_from_view(goal: str, nodes: Sequence[dict], edges: Sequence[dict],
                      history_offset=history_offset)
 
 
-NodeCache = dict  # id(world node) -> (world node, its policy Node or None (the agent), centre)
+WorldNodeCache = dict  # id(world node) -> (world node, its policy Node or None (the agent), centre)
 NODE_CACHE_SIZE = 50_000
 
 
 def step_from_observation(goal: str, observation, history: Iterable[PastAction],
                           agent_position: Sequence[float] | None = None,
-                          cache: NodeCache | None = None) -> StepInput:
+                          cache: WorldNodeCache | None = None) -> StepInput:
     """``step_from_view`` on the world's ``Observation`` itself (``symplan.world.observation``:
     nodes with ``fields``, edges with ``source``/``relation``/``target``) instead of its dicts
     (``Observation.to_dict()``): the same step (tested), without the dicts that the env would
