@@ -61,6 +61,7 @@ REACH_IN = (0.55, 0.62, 0.47, 0.70)  # shoulder-to-target distances for a reach 
 REACH_LOW = (0.66, 0.58, 0.74)  # ... into a shelf well below the lowest shoulder
 REACH_DOWN = (0.48, 0.58, 0.40, 0.66)  # ... for a reach down onto a surface
 PUT_BACK = 0.15  # metres a put into a shelf leaves in front of the item where it can
+OPENING_SAMPLES = 3  # times the spots a put samples per level where it keeps to the opening
 LIFT_ITEM = 0.025  # metres an item is raised off its support before it is pulled out
 LIFT_OVER = (0.045, 0.065)  # ... higher, where a lower item in front is in its way out
 SHOULDER = 0.333  # Panda joint 2 above the arm's base
@@ -345,18 +346,23 @@ def door_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
 # Radians a stance turns from facing the piece at most: still "at" it (``stands_at`` wants
 # the robot within acos(0.7) = 0.795 rad of facing it).
 MAX_TURN = 0.75
+BACK_OFF = 0.4  # metres a stance whose travel box is not free may be backed off straight
+BACKED_STANCES = 2  # ... at most this many of those per call
 
 
 def reach_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
                   point: np.ndarray, side: str, reaches: tuple[float, ...],
                   checker: BaseChecker | None = None, count: int = 4,
-                  min_gap: float = 0.03) -> list[tuple[float, float, float]]:
+                  min_gap: float = 0.03,
+                  backed: list[tuple[float, float, float]] | None = None
+                  ) -> list[tuple[float, float, float]]:
     """Collision-free base poses facing ``furniture`` from which arm ``side`` has ``point``
     ahead of its shoulder at one of ``reaches`` (metres, horizontally): the stance a person
     takes to reach into a shelf. Candidates shift the target sideways in the arm's view and
     turn the base a little (an open door leaf stands at one side of the opening and the arm
     sits off the base's centre), cheapest first: the first reach, straight ahead. The
-    robot's front stays ``min_gap`` from the piece's front face."""
+    robot's front stays ``min_gap`` from the piece's front face. ``backed`` (a put) gets
+    the straight stances backed off until the box is free (below), to try after the rest."""
     checker = checker or BaseChecker(geo, robot)
     frame = geo.frame(furniture)
     piece = geo.piece(furniture)
@@ -369,6 +375,11 @@ def reach_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
              for dyaw in (0.0, 0.2, -0.2, 0.4, -0.4, 0.6, -0.6, MAX_TURN, -MAX_TURN)]
     steps.sort(key=lambda c: abs(c[0]) + 0.5 * abs(c[1]))
     out: list[tuple[float, float, float]] = []
+    # Where the box is not free that close, the same stance backed straight off until it
+    # is: the travel box, which a carried item widens to about 0.9 m, keeps a robot from
+    # a raised microwave on its counter, and the stances it allows are far to the side,
+    # where the arm meets the door's jamb; straight in front, a little further back, the
+    # arm reaches in (tried after the others).
     for reach in reaches:  # one stance per reach: the cheapest free one
         for lateral, dyaw in steps:
             psi = math.pi + dyaw  # the robot's heading in the furniture frame
@@ -384,8 +395,22 @@ def reach_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
             if room_at(geo, pose[0], pose[1]) is not None and checker.valid(*pose):
                 out.append(pose)
                 break
+            if backed is not None and lateral == 0.0 and dyaw == 0.0 \
+                    and len(backed) < BACKED_STANCES:
+                for k in range(1, int(BACK_OFF / 0.05) + 1):
+                    bx = b[0] + 0.05 * k
+                    x, y = (frame @ np.array([bx, b[1], 0.0, 1.0]))[:2]
+                    if room_at(geo, float(x), float(y)) is None:
+                        break
+                    if checker.valid(float(x), float(y), yaw):
+                        if not any(abs(x - o[0]) + abs(y - o[1]) < 0.04 for o in backed):
+                            backed.append((float(x), float(y), yaw))
+                        break
         if len(out) >= count:
             break
+    if backed is not None:
+        backed[:] = [p for p in backed
+                     if not any(abs(p[0] - o[0]) + abs(p[1] - o[1]) < 0.04 for o in out)]
     return out
 
 
@@ -897,7 +922,8 @@ class Manipulator:
                      aboves: tuple[float, ...] = (0.15, 0.3, -0.05),
                      gaps: tuple[float, float] = (0.03, 0.3),
                      stances: list[tuple[float, float, float]] | None = None,
-                     with_here: bool = True, side: str | None = None) -> Motion:
+                     with_here: bool = True, side: str | None = None,
+                     later: list[tuple[float, float, float]] | None = None) -> Motion:
         """Try ``attempt`` (which appends arm segments) from a few base poses and torso
         heights in front of ``furniture``; the first that works is the motion. ``stances``
         (from ``reach_stances``: where the arm has the target in front of it) come first,
@@ -905,7 +931,7 @@ class Manipulator:
         approach poses follow. The robot ends where the motion leaves it; on failure it is
         restored. When arm ``side`` finds no path (kind "motion") and the other arm holds
         something, that arm is moved to another carry pose once and ``attempt`` retried: two
-        carried items can hem an arm in."""
+        carried items can hem an arm in. ``later``: stances to try after all of those."""
         start = Pose.of(self.robot)
         reasons: list[str] = []
         details: list[str] = []
@@ -920,6 +946,7 @@ class Manipulator:
             poses = [here]
             poses += approach_poses(self.geo, self.robot, furniture, self.rng,
                                     count=self.approach_tries, gaps=gaps)
+        poses += later or []
         stuck = False  # the robot cannot leave where it stands: only ``here`` is worth trying
         leave_known: bool | None = None
         for base in poses:
@@ -1272,15 +1299,27 @@ class Manipulator:
         reach = reach_relation(geo, furniture, relation)
         raise_by = LIFT_ITEM if reach == "inside" else 0.05
         raises: dict[bytes, float] = {}  # a spot -> how high above it the item comes in
-        searches = [regions] * 6  # the regions of each of the spot searches below
+        # Each spot search: (its regions, whether the item must stand behind the opening).
+        searches = [(regions, False)] * 6
+        spans: list[Region] = []
         if regions is None and reach == "inside":
             regions = by_comfort(geo, furniture, geo.models[furniture].regions_for(relation))
-            # Right behind the door's opening first, then anywhere on the levels.
-            searches = [tuple(opening(geo.models[furniture], r) for r in regions)] * 3 \
-                + [regions] * 3
+            # Right behind the door's opening first, then anywhere on the levels. The first
+            # searches sample the whole level and keep the spots within the opening: a level
+            # narrowed to its opening would have the jambs taken off its lanes a second time
+            # (in a microwave 0.12 of its 0.47 m would be left, too narrow for a hand lane).
+            spans = [opening(geo.models[furniture], r) for r in regions]
+            searches = [(regions, True)] * 3 + [(regions, False)] * 3
+        behind_opening = [False]  # whether the current search keeps to the opening
+        # A one-level cavity (a microwave): the next item has no other level to go to, and
+        # a raised one is reached from further back (see below).
+        one_level = len(spans) == 1
+        holder_T_world = tf.invert(geo.frame(furniture))
 
         def accept(pose: np.ndarray) -> bool:
             if avoid is not None and avoid(pose):
+                return False
+            if behind_opening[0] and not within_opening(holder_T_world @ pose, shape, spans):
                 return False
             if side_grasp:
                 a = pose[:3, :3] @ a_item
@@ -1308,23 +1347,35 @@ class Manipulator:
             return moved <= STABLE_DRIFT[0] and turned <= STABLE_DRIFT[1]
 
         spots = []
-        for search in searches:
-            spot = find_spot(geo, furniture, relation, shape, self.rng, tries=tries,
+        for search, behind_opening[0] in searches:
+            # (within the opening, a hand's lane leaves a narrow band: more samples there)
+            spot = find_spot(geo, furniture, relation, shape, self.rng,
+                             tries=tries * OPENING_SAMPLES if behind_opening[0] and one_level
+                             else tries, straight_first=one_level,
                              accept=accept, yaws=self._place_yaws(a_item, side_grasp),
                              regions=search, keep_front=PUT_BACK if reach == "inside" else 0.0)
             if spot is not None:
                 spots.append(spot)
             if len(spots) >= (2 if light else 3):
                 break
+        if one_level:
+            # A spot nearer the front than ``PUT_BACK`` after those behind it, whichever
+            # search found it: the put tries them in order, and an item set down at the
+            # front of a small cavity leaves the next one no way past it.
+            spots.sort(key=lambda spot: in_front_of(holder_T_world @ spot, shape, spans))
         if not spots:
             where = "on" if relation == "on" else "inside"
             raise PrimitiveFailure("no_space", f"no free, stable spot for {item} {where} "
                                                f"{furniture}")
         target_z = float(spots[0][2, 3])
         relation = reach  # from here on: how the hand reaches it
+        backed: list[tuple[float, float, float]] = []  # (tried last, after where it stands)
         stances = reach_stances(geo, robot, furniture, spots[0][:3, 3], side,
                                 reaches_for(robot, target_z, relation),
-                                count=2 if light else self.approach_tries)
+                                count=2 if light else self.approach_tries,
+                                backed=backed if one_level else None)
+
+        chosen = [spots]  # the spots the attempts below try
 
         def attempt(motion: Motion) -> None:
             last = "no placement was reachable"
@@ -1335,7 +1386,7 @@ class Manipulator:
 
             deeper, kind = None, "place"  # a failure past IK says more than one at IK
             seen: list[str] = []
-            for spot in spots:
+            for spot in chosen[0]:
                 world = spot @ grasp.item_T_grasp
                 poses = place_poses(geo, furniture, world, relation,
                                     raises.get(spot.tobytes(), raise_by),
@@ -1357,8 +1408,26 @@ class Manipulator:
             raise PrimitiveFailure(kind, deeper or last, seen)
 
         aboves = _aboves(relation)[:2] if light else _aboves(relation)
-        return self.at_furniture(furniture, target_z, attempt, aboves, stances=stances,
-                                 side=side)
+        ahead = [s for s in spots if one_level and in_front_of(holder_T_world @ s, shape, spans)]
+        if not ahead or len(ahead) == len(spots):
+            return self.at_furniture(furniture, target_z, attempt, aboves, stances=stances,
+                                     side=side, later=backed)
+        # The spots behind ``PUT_BACK`` from every stance first, then those in front: the
+        # first stance that reaches a spot at the front would otherwise put the item there
+        # and leave the next one no way past it.
+        chosen[0] = [s for s in spots if not any(s is a for a in ahead)]
+        try:
+            return self.at_furniture(furniture, target_z, attempt, aboves, stances=stances,
+                                     side=side, later=backed)
+        except PrimitiveFailure as err:
+            behind = err
+        chosen[0] = ahead
+        try:
+            return self.at_furniture(furniture, target_z, attempt, aboves, stances=stances,
+                                     side=side, later=backed)
+        except PrimitiveFailure as err:
+            raise PrimitiveFailure(err.kind, err.reason, [*behind.details, *err.details]) \
+                from None
 
     @staticmethod
     def _place_yaws(a_item: np.ndarray, side_grasp: bool) -> list[float]:
@@ -1869,6 +1938,32 @@ def opening(model: FurnitureModel, region: Region) -> Region:
     y_hi = region.center[1] + region.half[1] - hi
     return replace(region, center=(region.center[0], (y_lo + y_hi) / 2, region.center[2]),
                    half=(region.half[0], max((y_hi - y_lo) / 2, 0.0)))
+
+
+def within_opening(local: np.ndarray, shape: ItemShape, spans: list[Region]) -> bool:
+    """Whether an item at ``local`` (in the holder's frame) stands, footprint and all, within
+    the width of the door's opening (``opening``) of the level it stands on."""
+    yaw = math.atan2(local[1, 0], local[0, 0])
+    hy = (abs(math.sin(yaw)) * shape.size[0] + abs(math.cos(yaw)) * shape.size[1]) / 2
+    bottom = float(local[2, 3]) - shape.size[2] / 2
+    for span in spans:
+        if abs(bottom - span.center[2]) < 0.05:
+            return abs(float(local[1, 3]) - span.center[1]) <= span.half[1] - hy + 1e-9
+    return False
+
+
+def in_front_of(local: np.ndarray, shape: ItemShape, spans: list[Region],
+                keep: float = PUT_BACK) -> bool:
+    """Whether an item at ``local`` (in the holder's frame) stands with its front less than
+    ``keep`` behind the front edge of the level it stands on (``spans``: the levels)."""
+    yaw = math.atan2(local[1, 0], local[0, 0])
+    hx = (abs(math.cos(yaw)) * shape.size[0] + abs(math.sin(yaw)) * shape.size[1]) / 2
+    bottom = float(local[2, 3]) - shape.size[2] / 2
+    for span in spans:
+        if abs(bottom - span.center[2]) < 0.05:
+            edge = span.center[0] + span.half[0]
+            return edge - float(local[0, 3]) - hx < keep - 1e-9
+    return False
 
 
 COMFORT_Z = 0.85  # world height of the shelf a hand reaches into most easily

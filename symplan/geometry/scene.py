@@ -645,8 +645,8 @@ def _place_items(geo: GeometricScene, state: WorldState, rng: np.random.Generato
 def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
               rng: np.random.Generator, hint=None, tries: int = 60,
               regions: tuple[Region, ...] | None = None, accept=None,
-              yaws: list[float] | None = None, keep_front: float = 0.0
-              ) -> np.ndarray | None:
+              yaws: list[float] | None = None, keep_front: float = 0.0,
+              straight_first: bool = False) -> np.ndarray | None:
     """A collision-free upright pose for an item of ``shape`` on/in ``holder``.
 
     The symbolic ``hint`` (a world point, from ``slot_position``) picks the region first: the
@@ -661,6 +661,7 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
     spots whose front is at least this far behind the level's front edge come first (a put
     leaves the front of a small cavity free for the next item: two cupcakes go into a
     microwave one behind the other, where beside each other the hand has no room).
+    ``straight_first``: inside, spots at the first of ``yaws`` before the turned ones.
     """
     model = geo.models[holder]
     frame = geo.frames[holder]
@@ -730,7 +731,12 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             slack = round(_lane_slack(sp, shape, region, inside, jambs) / 0.02) if free else 0
             deep = edge - sp[0] > DEEP_REACH[low]
             in_front = edge - sp[0] - _half_footprint(shape, sp[2])[0] < keep_front - 1e-9
-            keyed.append(((not free, blocks, deep, in_front, slack, -round(sp[0] / 0.05),
+            # The first of ``yaws`` (a held item's heading that has the hand come straight
+            # in) before the turned ones: turned, the hand comes in aslant and meets a
+            # door's jamb, and a spot at the front that passes would win over the back.
+            turned = straight_first and bool(yaws) and abs(sp[2] - yaws[0]) > 1e-9
+            keyed.append(((not free, blocks, deep, in_front, turned, slack,
+                           -round(sp[0] / 0.05),
                            0 if (hinted and k == 0) else 1), k, sp, (free, free and deep)))
         cache[idx] = [(sp, kind) for _key, _k, sp, kind in sorted(keyed)]
         return cache[idx]
