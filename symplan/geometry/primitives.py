@@ -157,6 +157,12 @@ class Motion:
                 geo.switched_on[seg.furniture] = bool(seg.value)
 
 
+def _grasp_taken(motion: Motion, item: str) -> Grasp:
+    """The grasp by which ``motion`` last takes ``item`` (a grab that first moved a blocker
+    aside attaches that too)."""
+    return [seg.grasp for seg in motion.segments if seg.kind == "attach" and seg.item == item][-1]
+
+
 def _carry_items(geo: GeometricScene, robot: MobileManipulator) -> None:
     for arm in robot.arms.values():
         if arm.held is not None:
@@ -1260,7 +1266,7 @@ class Manipulator:
             try:
                 again = self.grab(item, holder, side, then=(furniture, relation),
                                   suited_only=True)
-                grasp = next(seg.grasp for seg in again.segments if seg.kind == "attach")
+                grasp = _grasp_taken(again, item)
                 geo.lift_item(item)
                 robot.attach(side, item, held.shape, grasp)
                 final = self._place(item, furniture, relation, side)
@@ -1770,6 +1776,12 @@ class Manipulator:
                             put.planning_time + job.planning_time + back.planning_time,
                             put.checks + job.checks + back.checks)
             if not stands_at(geo, robot, furniture, beside=0.4):
+                # Back to the piece holding the item again, by the grasp the grab took (a
+                # grab's plan leaves the hand empty): planned without it, the travel
+                # posture could fold the arm into the item, and the drive ignore it.
+                grasp = _grasp_taken(back, item)
+                geo.lift_item(item)
+                robot.attach(side, item, held.shape, grasp)
                 self._return_to(motion, furniture)
             return motion
         finally:

@@ -146,3 +146,33 @@ def test_stances_only_where_the_base_can_drive():
         # Stances turn at most as far as still counts as standing at the piece.
         facing = tf.yaw_of(frame) + math.pi
         assert all(math.cos(yaw - facing) > 0.7 for _, _, yaw in poses)
+
+
+def test_the_drive_back_after_a_set_down_is_planned_holding_the_item(world1, monkeypatch):
+    """When the hand took the set-down item again from elsewhere, the robot drives back to
+    the door holding it: planned with the hand empty (a grab's plan leaves it so), the travel
+    posture folded a carried chicken into its own arm (a later torso move then "hit the arm
+    itself")."""
+    import symplan.geometry.primitives as primitives
+    from symplan.geometry.motion import ArmChecker
+
+    held_on_return = []
+    return_to = primitives.Manipulator._return_to
+
+    def recording(self, motion, furniture):
+        held_on_return.append({s: a.held and a.held.item for s, a in self.robot.arms.items()})
+        return return_to(self, motion, furniture)
+
+    monkeypatch.setattr(primitives, "stands_at", lambda *args, **kwargs: False)
+    monkeypatch.setattr(primitives.Manipulator, "_return_to", recording)
+    state = _both_hands_full_at(world1, world1.initial_state(seed=3),
+                                ("mug_1", "cupcake_1"), "microwave_1")
+    with GroundedExecutor(world1, state, seed=0) as ex:
+        step, after = ex.step(state, "(open microwave_1)")
+        assert step.ok, step.reason
+        assert held_on_return and all(h == {"right": "mug_1", "left": "cupcake_1"}
+                                      for h in held_on_return)
+        assert ex.robot.holding() == {"right": "mug_1", "left": "cupcake_1"}
+        for side, arm in ex.robot.arms.items():
+            assert ArmChecker(ex.geo, ex.robot, side).valid(arm.q), side
+        assert check_agreement(ex.geo, ex.robot, world1, after) == []
