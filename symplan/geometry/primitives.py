@@ -47,6 +47,7 @@ from symplan.geometry.scene import (
     PASS_OVER,
     GeometricScene,
     find_spot,
+    half_footprint,
     leaf_jambs,
     leaf_owner,
     shape_objects,
@@ -1364,11 +1365,12 @@ class Manipulator:
                 spots.append(spot)
             if len(spots) >= (2 if light else 3):
                 break
-        if one_level:
-            # A spot nearer the front than ``PUT_BACK`` after those behind it, whichever
-            # search found it: the put tries them in order, and an item set down at the
-            # front of a small cavity leaves the next one no way past it.
-            spots.sort(key=lambda spot: in_front_of(holder_T_world @ spot, shape, spans))
+        # In a one-level cavity, a spot nearer the front than ``PUT_BACK`` comes after those
+        # behind it, whichever search found it: an item set down at the front of a small
+        # cavity leaves the next one no way past it.
+        ahead = [s for s in spots if one_level and in_front_of(holder_T_world @ s, shape, spans)]
+        behind = [s for s in spots if not any(s is a for a in ahead)]
+        spots = behind + ahead
         if not spots:
             where = "on" if relation == "on" else "inside"
             raise PrimitiveFailure("no_space", f"no free, stable spot for {item} {where} "
@@ -1414,26 +1416,22 @@ class Manipulator:
             raise PrimitiveFailure(kind, deeper or last, seen)
 
         aboves = _aboves(relation)[:2] if light else _aboves(relation)
-        ahead = [s for s in spots if one_level and in_front_of(holder_T_world @ s, shape, spans)]
-        if not ahead or len(ahead) == len(spots):
-            return self.at_furniture(furniture, target_z, attempt, aboves, stances=stances,
-                                     side=side, later=backed)
         # The spots behind ``PUT_BACK`` from every stance first, then those in front: the
         # first stance that reaches a spot at the front would otherwise put the item there
         # and leave the next one no way past it.
-        chosen[0] = [s for s in spots if not any(s is a for a in ahead)]
-        try:
-            return self.at_furniture(furniture, target_z, attempt, aboves, stances=stances,
-                                     side=side, later=backed)
-        except PrimitiveFailure as err:
-            behind = err
-        chosen[0] = ahead
-        try:
-            return self.at_furniture(furniture, target_z, attempt, aboves, stances=stances,
-                                     side=side, later=backed)
-        except PrimitiveFailure as err:
-            raise PrimitiveFailure(err.kind, err.reason, [*behind.details, *err.details]) \
-                from None
+        groups = [behind, ahead] if behind and ahead else [spots]
+        failures: list[PrimitiveFailure] = []
+        for chosen[0] in groups:
+            try:
+                return self.at_furniture(furniture, target_z, attempt, aboves,
+                                         stances=stances, side=side, later=backed)
+            except PrimitiveFailure as err:
+                failures.append(err)
+        last = failures[-1]
+        if len(failures) == 1:
+            raise last
+        raise PrimitiveFailure(last.kind, last.reason,
+                               [d for err in failures for d in err.details]) from None
 
     @staticmethod
     def _place_yaws(a_item: np.ndarray, side_grasp: bool) -> list[float]:
@@ -1952,30 +1950,32 @@ def opening(model: FurnitureModel, region: Region) -> Region:
                    half=(region.half[0], max((y_hi - y_lo) / 2, 0.0)))
 
 
+def _level_under(local: np.ndarray, shape: ItemShape, spans: list[Region]) -> Region | None:
+    """The level of ``spans`` that an item at ``local`` (in the holder's frame) stands on."""
+    bottom = float(local[2, 3]) - shape.size[2] / 2
+    return next((span for span in spans if abs(bottom - span.center[2]) < 0.05), None)
+
+
 def within_opening(local: np.ndarray, shape: ItemShape, spans: list[Region]) -> bool:
     """Whether an item at ``local`` (in the holder's frame) stands, footprint and all, within
     the width of the door's opening (``opening``) of the level it stands on."""
-    yaw = math.atan2(local[1, 0], local[0, 0])
-    hy = (abs(math.sin(yaw)) * shape.size[0] + abs(math.cos(yaw)) * shape.size[1]) / 2
-    bottom = float(local[2, 3]) - shape.size[2] / 2
-    for span in spans:
-        if abs(bottom - span.center[2]) < 0.05:
-            return abs(float(local[1, 3]) - span.center[1]) <= span.half[1] - hy + 1e-9
-    return False
+    span = _level_under(local, shape, spans)
+    if span is None:
+        return False
+    hy = half_footprint(shape, math.atan2(local[1, 0], local[0, 0]))[1]
+    return abs(float(local[1, 3]) - span.center[1]) <= span.half[1] - hy + 1e-9
 
 
 def in_front_of(local: np.ndarray, shape: ItemShape, spans: list[Region],
                 keep: float = PUT_BACK) -> bool:
     """Whether an item at ``local`` (in the holder's frame) stands with its front less than
     ``keep`` behind the front edge of the level it stands on (``spans``: the levels)."""
-    yaw = math.atan2(local[1, 0], local[0, 0])
-    hx = (abs(math.cos(yaw)) * shape.size[0] + abs(math.sin(yaw)) * shape.size[1]) / 2
-    bottom = float(local[2, 3]) - shape.size[2] / 2
-    for span in spans:
-        if abs(bottom - span.center[2]) < 0.05:
-            edge = span.center[0] + span.half[0]
-            return edge - float(local[0, 3]) - hx < keep - 1e-9
-    return False
+    span = _level_under(local, shape, spans)
+    if span is None:
+        return False
+    hx = half_footprint(shape, math.atan2(local[1, 0], local[0, 0]))[0]
+    edge = span.center[0] + span.half[0]
+    return edge - float(local[0, 3]) - hx < keep - 1e-9
 
 
 COMFORT_Z = 0.85  # world height of the shelf a hand reaches into most easily

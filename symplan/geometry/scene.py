@@ -698,7 +698,7 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
                 yaw = float(rng.choice([0.0, math.pi / 2, math.pi, -math.pi / 2]))
             else:
                 yaw = float(rng.uniform(-math.pi, math.pi))
-            hx, hy = _half_footprint(shape, yaw)
+            hx, hy = half_footprint(shape, yaw)
             rx, ry = region.half[0] - hx, region.half[1] - hy
             if rx < 0 or ry < 0:
                 continue
@@ -709,7 +709,7 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             # stays first when it is): a spot at the far side of a 0.9 m table can be
             # neither put down from the front nor taken again.
             edge = region.center[0] + region.half[0]
-            spots.sort(key=lambda sp: edge - (sp[0] + _half_footprint(shape, sp[2])[0])
+            spots.sort(key=lambda sp: edge - (sp[0] + half_footprint(shape, sp[2])[0])
                        > ON_REACH)
             cache[idx] = [(sp, (True, False)) for sp in spots]
             return cache[idx]
@@ -730,7 +730,7 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             blocks = not free and _blocks_lanes(sp, shape, inside)
             slack = round(_lane_slack(sp, shape, region, inside, jambs) / 0.02) if free else 0
             deep = edge - sp[0] > DEEP_REACH[low]
-            in_front = edge - sp[0] - _half_footprint(shape, sp[2])[0] < keep_front - 1e-9
+            in_front = edge - sp[0] - half_footprint(shape, sp[2])[0] < keep_front - 1e-9
             # The first of ``yaws`` (a held item's heading that has the hand come straight
             # in) before the turned ones: turned, the hand comes in aslant and meets a
             # door's jamb, and a spot at the front that passes would win over the back.
@@ -752,7 +752,7 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             for (x, y, yaw), kind in ordered(idx, region):
                 if kind != reachable:
                     continue
-                hx, hy = _half_footprint(shape, yaw)
+                hx, hy = half_footprint(shape, yaw)
                 if abs(x - region.center[0]) > region.half[0] - hx + 1e-9 \
                         or abs(y - region.center[1]) > region.half[1] - hy + 1e-9:
                     continue
@@ -840,7 +840,7 @@ def _lane_slack(spot: tuple[float, float, float], shape: ItemShape, region: Regi
     """Metres between the spot's clear lanes and the nearest wall, leaf or neighbour on the
     tighter side (smallest for a lane that hugs something)."""
     x, y, yaw = spot
-    hx, hy = _half_footprint(shape, yaw)
+    hx, hy = half_footprint(shape, yaw)
     wall_lo = region.center[1] - region.half[1] + jambs[0]
     wall_hi = region.center[1] + region.half[1] - jambs[1]
     best = math.inf
@@ -867,7 +867,7 @@ def _level_footprints(geo: GeometricScene, holder: str, region: Region) -> list[
             continue
         yaw = math.atan2(local[1, 0], local[0, 0])
         shape = geo.shapes[item]
-        hx, hy = _half_footprint(shape, yaw)
+        hx, hy = half_footprint(shape, yaw)
         out.append((local[0, 3] - hx, local[0, 3] + hx, local[1, 3] - hy, local[1, 3] + hy,
                     shape.size[2], hand_lanes(shape, float(local[1, 3]), hy)))
     return out
@@ -917,7 +917,7 @@ def _lane_free(spot: tuple[float, float, float], shape: ItemShape, region: Regio
     clear (``_clear_lanes``), and leaves every other item one of its open lanes (``others``
     from ``open_lanes``)."""
     x, y, yaw = spot
-    hx, hy = _half_footprint(shape, yaw)
+    hx, hy = half_footprint(shape, yaw)
     if not _clear_lanes(x - hx, hand_lanes(shape, y, hy), region, others, jambs):
         return False
     return not _blocks_lanes(spot, shape, others)
@@ -928,7 +928,7 @@ def _blocks_lanes(spot: tuple[float, float, float], shape: ItemShape,
     """Whether an item at ``spot`` stands in front of another item in every one of its
     (open) lanes."""
     x, y, yaw = spot
-    hx, hy = _half_footprint(shape, yaw)
+    hx, hy = half_footprint(shape, yaw)
     height = shape.size[2]
     for x_lo, _x_hi, _y_lo, _y_hi, _height, lanes in others:
         if lanes and x + hx > x_lo and all(y + hy > lo and y - hy < hi and height > floor
@@ -976,7 +976,9 @@ def shape_objects(shape: ItemShape, pose: np.ndarray) -> list:
     return out
 
 
-def _half_footprint(shape: ItemShape, yaw: float) -> tuple[float, float]:
+def half_footprint(shape: ItemShape, yaw: float) -> tuple[float, float]:
+    """Half the depth (x) and width (y) of the box an item turned by ``yaw`` covers on its
+    support, in the support's frame."""
     c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
     sx, sy = shape.size[0], shape.size[1]
     return (c * sx + s * sy) / 2, (s * sx + c * sy) / 2

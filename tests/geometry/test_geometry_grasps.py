@@ -12,10 +12,10 @@ from symplan.geometry.primitives import approach_poses
 from symplan.geometry.robot import GRASP_LINK, HAND_LINK, MobileManipulator
 from symplan.geometry.scene import (
     _clear_lanes,
-    _half_footprint,
     _level_footprints,
     build_scene,
     find_spot,
+    half_footprint,
     hand_lanes,
     leaf_jambs,
     open_lanes,
@@ -76,7 +76,7 @@ def test_a_milk_at_the_back_of_a_fridge_level_is_taken_over_a_pancake(world1):
         shape = geo.shapes["milk_1"]
         others = [f for f in _level_footprints(geo, "fridge_1", level) if f[0] > back + 0.05]
         jambs = leaf_jambs(geo.models["fridge_1"])
-        hx, hy = _half_footprint(shape, 0.0)
+        hx, hy = half_footprint(shape, 0.0)
         assert _clear_lanes(back - hx, hand_lanes(shape, -0.1, hy), level, others, jambs)
         motion = ex.manipulator.grab("milk_1", "fridge_1", "right")
         assert any(s.kind == "attach" and s.item == "milk_1" for s in motion.segments)
