@@ -307,7 +307,10 @@ def main(argv=None) -> int:
     import ompl.util  # noqa: F401
     rng = np.random.default_rng(args.seed)
     base_q, arm_q = make_queries(geo, robot, kitchen, args.queries, rng)
-    config = MotionConfig(time_limit=args.time_limit, max_checks=args.max_checks or None)
+    # The box alone, as the peer plans it (a grounded retry's second, exact query is not
+    # part of this comparison).
+    config = MotionConfig(time_limit=args.time_limit, max_checks=args.max_checks or None,
+                          exact_base=False)
     peer = None if args.no_peer else Peer(geo, robot, config, args.time_limit)
 
     rows, detail = [], []

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import pybullet as pb
@@ -109,7 +109,8 @@ class GroundedExecutor:
         self.geo: GeometricScene = build_scene(world.scene, state, client=client, gui=gui,
                                                rng=self.rng)
         self.robot = MobileManipulator(self.geo.client)  # self-collision pairs cached
-        self.planner = MotionPlanner(config or MotionConfig())
+        self.config = config or MotionConfig()
+        self.planner = MotionPlanner(self.config)
         self.manipulator = Manipulator(self.geo, self.robot, self.planner, self.rng)
         self.render_size = _size(render_size)
         self.observer = observer
@@ -160,11 +161,18 @@ class GroundedExecutor:
 
     # ------------------------------------------------------------------- step
     def step(self, state: WorldState, action: str | Sequence[str],
-             upcoming: Sequence[str] = ()) -> tuple[GroundedStep, WorldState]:
+             upcoming: Sequence[str] = (), retry: bool = False
+             ) -> tuple[GroundedStep, WorldState]:
         """Ground one action. On failure the returned state is ``state`` and nothing moved.
 
         ``upcoming``: the rest of the plan (PDDL texts), if known: a grab then takes the item
-        with a grasp that suits where the plan puts it next."""
+        with a grasp that suits where the plan puts it next. ``retry``: the action failed
+        before; its base motions and stances are then checked exactly where the travel box
+        fails (``MotionConfig.exact_base``). A first try plans with the box alone: the exact
+        check costs more, and a drive it allows could take the place of another that the box
+        finds."""
+        self.planner.config = replace(self.config,
+                                      exact_base=self.config.exact_base and retry)
         try:
             act = self.world.complete(state, action)
         except InfeasibleAction as err:
@@ -366,7 +374,7 @@ def execute_grounded(world: HouseholdWorld, state: WorldState, plan: Sequence[st
             spent, reasons = step.planning_time, list(step.reasons)
             while not step.ok and step.kind in RETRY_KINDS and step.tries <= retries:
                 tries = step.tries + 1
-                step, after = executor.step(state, action, upcoming=plan[k + 1:])
+                step, after = executor.step(state, action, upcoming=plan[k + 1:], retry=True)
                 step.tries, spent = tries, spent + step.planning_time
                 step.planning_time = spent
                 reasons += [r for r in step.reasons if r not in reasons]

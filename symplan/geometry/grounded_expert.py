@@ -547,7 +547,8 @@ def solve_grounded(world: HouseholdWorld, state: WorldState, goal: Goal, plan: S
             break
         action = todo[0]
         # The rest of the plan lets a grab pick a grasp for where the item goes next.
-        step, state = executor.step(state, action, upcoming=todo[1:])
+        step, state = executor.step(state, action, upcoming=todo[1:],
+                                    retry=constraints.attempts[action] > 0)
         steps.append(step)
         if step.ok:
             executed.append(step.action)

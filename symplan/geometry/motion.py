@@ -3,7 +3,9 @@
 Each query builds a small OMPL problem (state space, space information, planner) around a
 validity checker written in Python over FCL:
 - ``BaseChecker``: the robot's convex travel hull (arms tucked, held items included) at
-  (x, y, yaw) against the scene's broadphase;
+  (x, y, yaw) against the scene's broadphase; ``ExactBaseChecker`` decides the states where
+  that box touches something by the robot's own solids (a base query that fails with the box
+  is planned again with it);
 - ``ArmChecker``: the arm's link hulls and its held item, placed by the numpy chain, against the
   scene, against the rest of the robot (body, other arm, what it holds) and against the arm's
   own non-adjacent links.
@@ -37,7 +39,8 @@ import fcl
 import numpy as np
 
 from symplan.geometry import collision as col
-from symplan.geometry.robot import ARM_JOINTS, HAND_LINK, MobileManipulator
+from symplan.geometry import transforms as tf
+from symplan.geometry.robot import ARM_JOINTS, BODY_EXTENTS, HAND_LINK, MobileManipulator
 from symplan.geometry.robot import GRASP_LINK as GRASP
 from symplan.geometry.scene import GeometricScene, owner_base
 
@@ -80,6 +83,9 @@ class MotionConfig:
     # The planner checks motions at ``coarse`` times the step; the path it returns is then
     # re-checked at the step itself (and planned again at the step if that fails).
     coarse: float = 2.5
+    # A base query that fails with the travel box is planned again with the robot's own
+    # solids (``ExactBaseChecker``).
+    exact_base: bool = True
 
 
 @dataclass
@@ -262,10 +268,17 @@ class BaseChecker:
                     self.box.setTransform(fcl.Transform(
                         np.array(((ck, -sk, 0.0), (sk, ck, 0.0), (0.0, 0.0, 1.0))),
                         np.array((cx[k], cy[k], oz))))
-                    if any(_touch(self.box, self.obstacle_objects[j])
-                           for j in hits[starts[k]:starts[k + 1]]):
+                    touched = [j for j in hits[starts[k]:starts[k + 1]]
+                               if _touch(self.box, self.obstacle_objects[j])]
+                    if touched and not self._box_touch_is_free(ck, sk, cx[k], cy[k], touched):
                         return False
         return True
+
+    def _box_touch_is_free(self, c: float, s: float, cx: float, cy: float,
+                           touched: list[int]) -> bool:
+        """Is the state whose box touches obstacles ``touched`` free after all? Never, for
+        the box itself; ``ExactBaseChecker`` asks the robot's own solids."""
+        return False
 
     def _separate(self, si, oj, cx, cy, c, s) -> tuple[np.ndarray, np.ndarray]:
         """The candidate pairs (state, obstacle) the separating-axis test leaves: in the plane
@@ -291,6 +304,57 @@ class BaseChecker:
     def explain(self, x: float, y: float, yaw: float) -> str:
         col.set_pose(self.box, self._mats(np.array([[x, y, yaw]]))[0, 0])
         hit = self.geo.colliding_owners([self.box])
+        return ", ".join(sorted(hit)) or "nothing"
+
+
+class ExactBaseChecker(BaseChecker):
+    """``BaseChecker`` whose travel box is only a prefilter: a state where the box touches an
+    obstacle is decided by the robot's own solids, posed rigidly with the base (the body's
+    boxes, every link's exact hull, the held items' parts).
+
+    Why: the box is the hull of everything the robot is, and with a plate carried at arm's
+    length it is about a metre wide. A robot that has just put something on a table then
+    stands with its box in the table though no part of it is there, and a passage between an
+    open door and a table that the robot fits through is shut to its box. The planner tries the
+    box first (fast, and enough for almost every drive) and this checker when that fails.
+    """
+
+    def __init__(self, geo: GeometricScene, robot: MobileManipulator) -> None:
+        super().__init__(geo, robot)
+        inv = tf.invert(robot.base_pose())
+        # (collision object, its pose in the base frame): the robot does not change shape
+        # while the base drives.
+        self.solids: list[tuple[fcl.CollisionObject, np.ndarray]] = []
+        for name, pose in robot.body_poses().items():
+            box = fcl.CollisionObject(fcl.Box(*BODY_EXTENTS[name]), fcl.Transform())
+            self.solids.append((box, inv @ pose))
+        for arm in robot.arms.values():
+            frames = arm.frames()
+            for k in arm.link_ids:
+                hull = fcl.CollisionObject(hull_geometry(robot.chain, k), fcl.Transform())
+                self.solids.append((hull, inv @ frames[k]))
+            if arm.held is not None:
+                item_pose = arm.held_item_pose()
+                for part in arm.held.shape.parts:
+                    obj = fcl.CollisionObject(col.geometry(part), fcl.Transform())
+                    self.solids.append((obj, inv @ item_pose @ part.matrix))
+        self.exact_checks = 0
+
+    def _posed(self, x: float, y: float, yaw: float) -> list[fcl.CollisionObject]:
+        world = tf.planar(x, y, yaw)
+        for obj, local in self.solids:
+            col.set_pose(obj, world @ local)
+        return [obj for obj, _local in self.solids]
+
+    def _box_touch_is_free(self, c: float, s: float, cx: float, cy: float,
+                           touched: list[int]) -> bool:
+        ox, oy, _oz = self.offset
+        self.exact_checks += 1
+        posed = self._posed(cx - (c * ox - s * oy), cy - (s * ox + c * oy), math.atan2(s, c))
+        return not any(_touch(obj, self.obstacle_objects[j]) for j in touched for obj in posed)
+
+    def explain(self, x: float, y: float, yaw: float) -> str:
+        hit = self.geo.colliding_owners(self._posed(x, y, yaw))
         return ", ".join(sorted(hit)) or "nothing"
 
 
@@ -635,7 +699,20 @@ class MotionPlanner:
         doorway is crossed straight, square to its wall), so OMPL only ever solves local
         queries; if a doorway crossing is blocked, one query over the whole apartment.
         """
-        checker = checker or BaseChecker(geo, robot)
+        if checker is not None:
+            return self._plan_base(geo, robot, goal, rng, checker)
+        result = self._plan_base(geo, robot, goal, rng, BaseChecker(geo, robot))
+        if isinstance(result, MotionPath) or not self.config.exact_base:
+            return result
+        # The box failed (a start, a goal or a passage it does not fit): ask the robot's
+        # own solids (``ExactBaseChecker``).
+        exact = self._plan_base(geo, robot, goal, rng, ExactBaseChecker(geo, robot))
+        exact.planning_time += result.planning_time
+        exact.checks += result.checks
+        return exact
+
+    def _plan_base(self, geo: GeometricScene, robot: MobileManipulator, goal,
+                   rng: np.random.Generator, checker: BaseChecker) -> MotionResult:
         route = door_route(geo, robot.base, goal)
         if len(route) > 2:
             t0 = time.perf_counter()

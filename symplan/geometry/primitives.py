@@ -24,6 +24,7 @@ from symplan.geometry.furniture import DOOR, INSET, FurnitureModel, Region
 from symplan.geometry.motion import (
     ArmChecker,
     BaseChecker,
+    ExactBaseChecker,
     MotionFailure,
     MotionPath,
     MotionPlanner,
@@ -829,6 +830,10 @@ class Manipulator:
         motion = Motion()
         self._travel_posture(motion)
         goals = approach_poses(self.geo, self.robot, furniture, self.rng, count=4)
+        if not goals and self.planner.config.exact_base:
+            # The travel box fits nowhere in front: the robot itself may.
+            goals = approach_poses(self.geo, self.robot, furniture, self.rng, count=4,
+                                   checker=ExactBaseChecker(self.geo, self.robot))
         if not goals:
             raise PrimitiveFailure("blocked", f"there is no room to stand in front of "
                                               f"{furniture}")

@@ -45,6 +45,9 @@ COLUMN = (0.14, 0.20)
 COLUMN_X = -0.02
 PLATE = (0.36, 0.56, 0.04)
 PLATE_X = 0.12
+# The body's solids (collision boxes, extents in metres), posed by ``body_poses``; the column
+# box is a metre tall, whatever the lift.
+BODY_EXTENTS = {"chassis": CHASSIS, "column": (COLUMN[0], COLUMN[1], 1.0), "plate": PLATE}
 MOUNT_Y = 0.17  # arms at y = +-MOUNT_Y (right arm on -y)
 MOUNT_X = 0.18
 LIFT_RANGE = (0.0, 0.90)  # plate bottom above the chassis top: shoulders 0.51-1.41 m up
@@ -580,11 +583,8 @@ class MobileManipulator:
         self.base = np.array([0.0, 0.0, 0.0])
         self.lift = TRAVEL_LIFT
         self.body = self._make_body()
-        self.body_objects = {
-            "chassis": fcl.CollisionObject(fcl.Box(*CHASSIS), fcl.Transform()),
-            "column": fcl.CollisionObject(fcl.Box(COLUMN[0], COLUMN[1], 1.0), fcl.Transform()),
-            "plate": fcl.CollisionObject(fcl.Box(*PLATE), fcl.Transform()),
-        }
+        self.body_objects = {name: fcl.CollisionObject(fcl.Box(*ext), fcl.Transform())
+                             for name, ext in BODY_EXTENTS.items()}
         self.set_base(0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ frames
@@ -663,8 +663,7 @@ class MobileManipulator:
         inv = tf.invert(self.base_pose())
         points = []
         for name, pose in self.body_poses().items():
-            ext = {"chassis": CHASSIS, "plate": PLATE,
-                   "column": (COLUMN[0], COLUMN[1], 1.0)}[name]
+            ext = BODY_EXTENTS[name]
             corners = np.array([[sx * ext[0] / 2, sy * ext[1] / 2, sz * ext[2] / 2, 1]
                                 for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
             points.append((inv @ pose @ corners.T).T[:, :3])

@@ -113,7 +113,7 @@ class FirstGrabsFail:
         self.victim: str | None = None
         self.poses = {i: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0] for i, _ in state.items}
 
-    def step(self, state, action, upcoming=()):
+    def step(self, state, action, upcoming=(), retry=False):
         act = self.world.complete(state, action)
         text = "(" + " ".join(act) + ")"
         if act[0] == "grab":

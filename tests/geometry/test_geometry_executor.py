@@ -134,7 +134,8 @@ def test_sampled_normal_tasks_every_step_agrees_or_fails_cleanly():
 def test_a_sampling_failure_is_planned_again_and_a_statement_is_not(world1, monkeypatch):
     """``execute_grounded`` plans an action whose sampling failed once more from the same
     state (``GroundedStep.tries``); a failure that states something about the scene
-    (``no_space``) is final at once, as it is with ``retries=0`` for any kind."""
+    (``no_space``) is final at once, as it is with ``retries=0`` for any kind. The retry, not
+    the first try, checks the base exactly where the travel box fails (``exact_base``)."""
     from symplan.geometry.executor import RETRY_KINDS
     from symplan.geometry.primitives import PrimitiveFailure
 
@@ -145,7 +146,7 @@ def test_a_sampling_failure_is_planned_again_and_a_statement_is_not(world1, monk
 
     def flaky(kind):
         def plan_once(self, act, upcoming=()):
-            calls.append(act)
+            calls.append(self.planner.config.exact_base)
             if len(calls) == 1:
                 raise PrimitiveFailure(kind, "no path this time")
             return real(self, act, upcoming)
@@ -154,7 +155,7 @@ def test_a_sampling_failure_is_planned_again_and_a_statement_is_not(world1, monk
     assert "unreachable" in RETRY_KINDS and "no_space" not in RETRY_KINDS
     monkeypatch.setattr(GroundedExecutor, "_plan", flaky("unreachable"))
     run = execute_grounded(world1, state, plan, seed=0)
-    assert run.success and run.steps[0].tries == 2 and len(calls) == 2
+    assert run.success and run.steps[0].tries == 2 and calls == [False, True]
     assert run.steps[0].to_dict()["tries"] == 2
     for kind, retries in (("unreachable", 0), ("no_space", 1)):
         calls.clear()

@@ -29,10 +29,13 @@ class ScriptedExecutor:
         self.world = world
         self.fail = {k: list(v) for k, v in fail.items()}
         self.attempts: list[str] = []
+        self.retries: list[str] = []  # the attempts made as retries
 
-    def step(self, state, action, upcoming=()):
+    def step(self, state, action, upcoming=(), retry=False):
         text = "(" + " ".join(self.world.complete(state, action)) + ")"
         self.attempts.append(text)
+        if retry:
+            self.retries.append(text)
         kinds = self.fail.get(text)
         if kinds:
             kind = kinds.pop(0)
@@ -150,6 +153,7 @@ def test_unreachable_is_retried_once_then_avoided():
     twice = solve_grounded(world, state, goal, plan, executor)
     assert twice.success and twice.replans == 1
     assert executor.attempts.count(grab) == 2
+    assert executor.retries == [grab]  # the second try is a retry (exact base checks)
     assert grab not in twice.executed
     # with both hands free the other hand fares no better: another milk is taken
     other = grab.replace(" left)", " right)")
@@ -208,7 +212,7 @@ class NothingFits(ScriptedExecutor):
     def __init__(self, world, state, seed=0, gui=False) -> None:
         super().__init__(world, {})
 
-    def step(self, state, action, upcoming=()):
+    def step(self, state, action, upcoming=(), retry=False):
         text = "(" + " ".join(self.world.complete(state, action)) + ")"
         if text.startswith(("(putback", "(putin")):
             return GroundedStep(text, False, "no free, stable spot", "no_space"), state
