@@ -66,6 +66,7 @@ PUT_BACK = 0.15  # metres a put into a shelf leaves in front of the item where i
 OPENING_SAMPLES = 3  # times the spots a put samples per level where it keeps to the opening
 LIFT_ITEM = 0.025  # metres an item is raised off its support before it is pulled out
 LIFT_OVER = (0.045, 0.065)  # ... higher, where a lower item in front is in its way out
+LIFT_SLIDE = 0.008  # ... barely, slid out: a carton nearly as tall as its level (cereal)
 SHOULDER = 0.333  # Panda joint 2 above the arm's base
 STABLE_DRIFT = (0.01, 0.08)  # metres, radians an item may move when let go
 SWING_STEP = math.radians(5)
@@ -448,6 +449,23 @@ def _out_front(geo: GeometricScene, furniture: str, pose: np.ndarray, extra: flo
     return moved
 
 
+SIDEWAYS = 0.3  # |cosine| between a level approach and the front below which it is sideways
+SIDE_CLEAR = 0.05  # metres a sideways hand stays further out at staging (its palm lies along x)
+
+
+def sideways(geo: GeometricScene, furniture: str | None, grasp_world: np.ndarray,
+             relation: str | None) -> bool:
+    """Whether a grasp inside a shelf comes in level and across the front, toward a side
+    wall: the hand enters from the front beside the item, its palm front to back, and then
+    moves sideways onto it. By a side wall (a glass in a corner behind a door's stile) it
+    is the only grasp whose open hand fits: from the front the palm is 21 cm across."""
+    if relation != "inside" or furniture is None:
+        return False
+    a = grasp_world[:3, 2]
+    return abs(float(a[2])) < 0.3 and \
+        abs(float(np.dot(a[:2], geo.front(furniture)[:2]))) < SIDEWAYS
+
+
 def grab_poses(geo: GeometricScene, furniture: str, world: np.ndarray, relation: str,
                lift: float, level: bool = False, over: float = 0.0) -> list[np.ndarray]:
     """Gripper poses of a grab: staging, pre-grasp, grasp, lifted, backing out, out. A
@@ -455,8 +473,13 @@ def grab_poses(geo: GeometricScene, furniture: str, world: np.ndarray, relation:
     down, and leaves level (there is no room to come from high above). ``level``: a
     pitched grasp inside a shelf moves in and out horizontally too (``level_moves``).
     ``over``: how far the grasp point is below the item's top (from above, the fingers
-    then come in that much higher, clear of it)."""
+    then come in that much higher, clear of it). A ``sideways`` grasp comes in from the
+    front beside the item, moves sideways onto it, and leaves the same way."""
     up = shifted(world, 0.0, lift)
+    if sideways(geo, furniture, world, relation):
+        pre, back = shifted(world, -PRE_GRASP), shifted(up, -PRE_GRASP)
+        return [_out_front(geo, furniture, pre, SIDE_CLEAR), pre, world, up, back,
+                _out_front(geo, furniture, back, SIDE_CLEAR)]
     if relation == "inside" and world[2, 2] < -0.85:
         top = max(TOP_IN_SHELF, over + FINGERS_OVER)
         pre = shifted(world, -top)
@@ -563,8 +586,10 @@ def lift_motion(geo: GeometricScene, robot: MobileManipulator, lift: float, step
 # ------------------------------------------------------------------------------ grasps
 
 def world_grasps(geo: GeometricScene, item: str, furniture: str | None,
-                 relation: str | None) -> list[tuple[Grasp, np.ndarray]]:
-    """The item's grasps in the world, those whose approach a robot at the front can use."""
+                 relation: str | None, side_too: bool = False
+                 ) -> list[tuple[Grasp, np.ndarray]]:
+    """The item's grasps in the world, those whose approach a robot at the front can use;
+    ``side_too``: inside a shelf also the ``sideways`` ones, last."""
     pose = geo.item_poses[item]
     front = np.zeros(3)
     if furniture is not None:
@@ -577,7 +602,8 @@ def world_grasps(geo: GeometricScene, item: str, furniture: str | None,
         if relation == "inside":
             # Straight in from the front (level or pitched down), or from above where the
             # shelf leaves room for the hand over the item (the checker decides).
-            ok = (into > 0.6 and -0.8 < a[2] < 0.3) or a[2] < -0.85
+            ok = (into > 0.6 and -0.8 < a[2] < 0.3) or a[2] < -0.85 \
+                or (side_too and sideways(geo, furniture, world, relation))
         else:
             ok = a[2] < -0.85 or (into > 0.6 and -0.8 < a[2] < 0.3)
         if ok:
@@ -595,6 +621,8 @@ def world_grasps(geo: GeometricScene, item: str, furniture: str | None,
         score = float(np.dot(a, -front)) + down * float(-a[2])
         if a[2] > -0.85:
             score -= tilt * abs(float(a[2]))
+        if sideways(geo, furniture, gw[1], relation):
+            score -= 2.0
         return -score - 2.0 * float(np.dot(p - center, front))
 
     out.sort(key=rank)
@@ -1058,10 +1086,12 @@ class Manipulator:
         except PrimitiveFailure as err:
             blockers = in_the_way(self.geo, item, furniture) \
                 if err.kind in ("grasp", "unreachable") else []
-            # (no use where the open hand fits at no grasp at all: a pancake flat on a shelf)
+            # (no use where the open hand fits at no grasp at all, the blockers gone: a
+            # pancake flat on a shelf; a fork beside a cereal box fits once the box is moved)
             if not blockers or not any(
-                    hand_clear(self.geo, self.robot, world, frozenset({item}))
-                    for _g, world in world_grasps(self.geo, item, furniture, "inside")):
+                    hand_clear(self.geo, self.robot, world, frozenset({item, *blockers}))
+                    for _g, world in world_grasps(self.geo, item, furniture, "inside",
+                                                  side_too=True)):
                 raise
             try:
                 return self._grab_past(item, furniture, side, then, suited_only, blockers)
@@ -1129,7 +1159,8 @@ class Manipulator:
             if not sweep_clear(geo, self.robot, poses[:3], ignore=mine):
                 return False
             held = Grasp(tf.invert(geo.item_poses[item]) @ world, 0.0, "")
-            for lift in (LIFT_ITEM, *LIFT_OVER) if relation == "inside" else (0.05,):
+            for lift in (LIFT_ITEM, *LIFT_OVER, LIFT_SLIDE) if relation == "inside" \
+                    else (0.05,):
                 poses = grab_poses(geo, furniture, world, relation, lift, level, over)
                 # (from the lifted pose: settled by physics, the item may touch its support)
                 if sweep_clear(geo, self.robot, poses[3:], shape, held, ignore=mine):
@@ -1137,7 +1168,8 @@ class Manipulator:
                     return True
             return False
 
-        grasps = [gw for gw in world_grasps(geo, item, furniture, relation) if clear(gw[1])]
+        grasps = [gw for gw in world_grasps(geo, item, furniture, relation, side_too=True)
+                  if clear(gw[1])]
         tried = 8  # grasps IK is tried for
         if then is not None:
             fit = [gw for gw in grasps if suits(geo, float(gw[1][2, 2]), *then)]
@@ -1242,6 +1274,14 @@ class Manipulator:
             return self._place(item, furniture, relation, side)
         except PrimitiveFailure as err:
             held = self.robot.arms[side].held
+            if err.kind == "no_space" and held is not None \
+                    and reach_relation(self.geo, furniture, relation) == "inside" \
+                    and turned_grasps(self.geo, held.shape, held.grasp, furniture, relation):
+                try:
+                    return self._turn_and_place(item, furniture, relation, side)
+                except PrimitiveFailure as again:
+                    raise PrimitiveFailure(err.kind, err.reason,
+                                           [*err.details, *again.details]) from None
             if err.kind in ("no_space", "state") or held is None or \
                     suits(self.geo, float(held.grasp.item_T_grasp[2, 2]), furniture, relation):
                 raise
@@ -1291,14 +1331,81 @@ class Manipulator:
                                         f"{_summarize(reasons)}",
                                [f"regrasp: {r}" for r in reasons])
 
+    def _turn_and_place(self, item: str, furniture: str, relation: str, side: str
+                        ) -> Motion:
+        """Where no spot fits the held item's heading, which its grasp fixes (a hand comes
+        straight in), turn it: set it down on a top nearby turned halfway between its grasp
+        and one a quarter turn round it, take it again by that one and put it in. A chicken
+        held by its long side goes 0.24 m wide into a lane that fits its 0.18 m side. Only
+        for an oblong footprint, and only after a spot search (no motion) found a spot for
+        the turned heading."""
+        geo, robot = self.geo, self.robot
+        held = robot.arms[side].held
+        shape = geo.shapes[item]
+        held_pose = geo.item_poses[item].copy()
+        start = Pose.of(robot)
+        reasons: list[str] = []
+        for delta, grasps in turned_grasps(geo, shape, held.grasp, furniture, relation):
+            robot.attach(side, item, shape, grasps[0])
+            try:
+                self._place(item, furniture, relation, side, probe=True)
+            except PrimitiveFailure as err:
+                reasons.append(f"turned {math.degrees(delta):.0f} degrees: {err.reason}")
+                continue
+            finally:
+                robot.attach(side, item, shape, held.grasp)
+                geo.set_item_pose(item, held_pose)
+            for holder, regions in set_down_places(geo, robot, furniture, most=2):
+                start.restore(robot)
+                try:
+                    down = self._place(item, holder, "on", side, regions=regions, light=True,
+                                       turn=-delta / 2)
+                except PrimitiveFailure as err:
+                    reasons.append(f"setting {item} down turned: {err.reason}")
+                    continue
+                segments = [seg for seg in down.segments if seg.kind != "settle"]
+                spot = next(seg.pose for seg in segments if seg.kind == "release")
+                robot.detach(side)
+                geo.drop_item(item, spot)
+                try:
+                    # (only the turned grasps: the others would take it as it was)
+                    geo.shapes[item] = replace(shape, grasps=tuple(grasps))
+                    try:
+                        again = self.grab(item, holder, side, then=(furniture, relation),
+                                          suited_only=True)
+                    finally:
+                        geo.shapes[item] = shape
+                    grasp = _grasp_taken(again, item)
+                    geo.lift_item(item)
+                    robot.attach(side, item, shape, grasp)
+                    final = self._place(item, furniture, relation, side)
+                    return Motion(segments + again.segments + final.segments,
+                                  down.planning_time + again.planning_time
+                                  + final.planning_time, down.checks + again.checks
+                                  + final.checks)
+                except PrimitiveFailure as err:
+                    reasons.append(f"turned: {err.reason}")
+                finally:
+                    robot.detach(side)
+                    geo.lift_item(item)
+                    geo.set_item_pose(item, held_pose)
+                    robot.attach(side, item, shape, held.grasp)
+        start.restore(robot)
+        raise PrimitiveFailure("no_space", f"no turn of {item} fits {furniture}: "
+                                           f"{_summarize(reasons)}",
+                               [f"turning: {r}" for r in reasons])
+
     def _place(self, item: str, furniture: str, relation: str, side: str,
                regions: tuple[Region, ...] | None = None, light: bool = False,
-               avoid: Callable[[np.ndarray], bool] | None = None, tries: int = 40) -> Motion:
+               avoid: Callable[[np.ndarray], bool] | None = None, tries: int = 40,
+               turn: float = 0.0, probe: bool = False) -> Motion:
         """``place`` without the regrasp (``regions``: on those support regions instead of
         the piece's own, e.g. the bare top of a cabinet where an item is set down for a
         moment; ``light``: fewer spots, stances and torso heights, for such a set-down,
         which has other places to try; ``avoid(pose)``: spots not to use; ``tries``: spots
-        sampled per region and search)."""
+        sampled per region and search; ``turn``: radians the heading turns off a straight
+        approach, for a set-down before a regrasp by another side; ``probe``: only whether
+        a spot is found, an empty motion, no arm motion planned)."""
         geo, robot = self.geo, self.robot
         arm = robot.arms[side]
         if arm.held is None or arm.held.item != item:
@@ -1335,7 +1442,8 @@ class Manipulator:
                 return False
             if side_grasp:
                 a = pose[:3, :3] @ a_item
-                if float(np.dot(a[:2], -front)) < 0.8 * float(np.linalg.norm(a[:2])):
+                if float(np.dot(a[:2], -front)) < min(0.8, math.cos(turn) - 0.05) * \
+                        float(np.linalg.norm(a[:2])):
                     return False
             # The hand (open fingers included) must fit where it lets go from: a spot
             # near a basin's wall or a shelf's side can hold the item but not the hand.
@@ -1364,7 +1472,7 @@ class Manipulator:
             spot = find_spot(geo, furniture, relation, shape, self.rng,
                              tries=tries * OPENING_SAMPLES if behind_opening[0] and one_level
                              else tries, straight_first=one_level,
-                             accept=accept, yaws=self._place_yaws(a_item, side_grasp),
+                             accept=accept, yaws=self._place_yaws(a_item, side_grasp, turn),
                              regions=search, keep_front=PUT_BACK if reach == "inside" else 0.0)
             if spot is not None:
                 spots.append(spot)
@@ -1380,6 +1488,8 @@ class Manipulator:
             where = "on" if relation == "on" else "inside"
             raise PrimitiveFailure("no_space", f"no free, stable spot for {item} {where} "
                                                f"{furniture}")
+        if probe:
+            return Motion()
         target_z = float(spots[0][2, 3])
         relation = reach  # from here on: how the hand reaches it
         backed: list[tuple[float, float, float]] = []  # (tried last, after where it stands)
@@ -1439,13 +1549,15 @@ class Manipulator:
                                [d for err in failures for d in err.details]) from None
 
     @staticmethod
-    def _place_yaws(a_item: np.ndarray, side_grasp: bool) -> list[float]:
+    def _place_yaws(a_item: np.ndarray, side_grasp: bool, turn: float = 0.0) -> list[float]:
         # (a pitched approach has the heading of its horizontal part)
         if not side_grasp:
             return []
         # Headings in the furniture frame that make the approach point into the piece (the
         # frame's -x): heading + angle of the approach in the item frame = pi.
         base = math.pi - math.atan2(a_item[1], a_item[0])
+        if turn:
+            return [base + turn]
         return [base, base + 0.25, base - 0.25]
 
     def _place_with(self, motion: Motion, item: str, side: str, spot: np.ndarray, qs) -> None:
@@ -1864,6 +1976,30 @@ def _keep_clear_of(geo: GeometricScene, item: str, furniture: str, mover: str
             and abs(float(p[1, 3]) - y) < reach
 
     return blocks
+
+
+OBLONG = 0.03  # metres one side of a footprint is longer than the other: turning it matters
+
+
+def turned_grasps(geo: GeometricScene, shape: ItemShape, grasp: Grasp, holder: str,
+                  relation: str) -> list[tuple[float, list[Grasp]]]:
+    """The side grasps of an oblong item whose horizontal approach is a quarter turn (60 to
+    120 degrees) off ``grasp``'s and that suit ``relation`` ``holder``, grouped by that angle
+    (radians, the item frame): a regrasp by one of them turns the item in the hand's view."""
+    if abs(shape.size[0] - shape.size[1]) < OBLONG:
+        return []
+    a = grasp.approach
+    here = math.atan2(a[1], a[0])
+    groups: dict[int, tuple[float, list[Grasp]]] = {}
+    for g in shape.grasps:
+        b = g.approach
+        if abs(b[2]) >= 0.85 or not suits(geo, float(g.item_T_grasp[2, 2]), holder, relation):
+            continue
+        delta = (math.atan2(b[1], b[0]) - here + math.pi) % (2 * math.pi) - math.pi
+        if math.radians(60) <= abs(delta) <= math.radians(120):
+            key = round(math.degrees(delta) / 15)
+            groups.setdefault(key, (delta, []))[1].append(g)
+    return [groups[k] for k in sorted(groups, key=abs)]
 
 
 def set_down_places(geo: GeometricScene, robot: MobileManipulator, furniture: str,
