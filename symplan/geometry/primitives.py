@@ -1294,8 +1294,6 @@ class Manipulator:
     def _regrasp_and_place(self, item: str, furniture: str, relation: str, side: str
                            ) -> Motion:
         geo, robot = self.geo, self.robot
-        held = robot.arms[side].held
-        held_pose = geo.item_poses[item].copy()
         start = Pose.of(robot)
         reasons: list[str] = []
         for holder, regions in set_down_places(geo, robot, furniture, most=1):
@@ -1305,31 +1303,49 @@ class Manipulator:
             except PrimitiveFailure as err:
                 reasons.append(err.reason)
                 continue
-            segments = [seg for seg in down.segments if seg.kind != "settle"]
-            spot = next(seg.pose for seg in segments if seg.kind == "release")
-            robot.detach(side)
-            geo.drop_item(item, spot)
             try:
-                again = self.grab(item, holder, side, then=(furniture, relation),
-                                  suited_only=True)
-                grasp = _grasp_taken(again, item)
-                geo.lift_item(item)
-                robot.attach(side, item, held.shape, grasp)
-                final = self._place(item, furniture, relation, side)
-                return Motion(segments + again.segments + final.segments,
-                              down.planning_time + again.planning_time + final.planning_time,
-                              down.checks + again.checks + final.checks)
+                return self._take_again_and_place(item, furniture, relation, side, holder, down)
             except PrimitiveFailure as err:
                 reasons.append(err.reason)
-            finally:
-                robot.detach(side)
-                geo.lift_item(item)
-                geo.set_item_pose(item, held_pose)
-                robot.attach(side, item, held.shape, held.grasp)
         start.restore(robot)
         raise PrimitiveFailure("place", f"no regrasp of {item} for {furniture} worked: "
                                         f"{_summarize(reasons)}",
                                [f"regrasp: {r}" for r in reasons])
+
+    def _take_again_and_place(self, item: str, furniture: str, relation: str, side: str,
+                              holder: str, down: Motion,
+                              grasps: tuple[Grasp, ...] | None = None) -> Motion:
+        """After ``down`` (a planned set-down of the held ``item`` on ``holder``): the grab
+        that takes it again, by a grasp that suits ``furniture`` (among ``grasps`` only, if
+        given), and the put there, as one motion. The scene and the hand are left as they
+        were (the motion is applied later)."""
+        geo, robot = self.geo, self.robot
+        held = robot.arms[side].held
+        shape = geo.shapes[item]
+        held_pose = geo.item_poses[item].copy()
+        segments = [seg for seg in down.segments if seg.kind != "settle"]
+        spot = next(seg.pose for seg in segments if seg.kind == "release")
+        robot.detach(side)
+        geo.drop_item(item, spot)
+        try:
+            if grasps is not None:
+                geo.shapes[item] = replace(shape, grasps=grasps)
+            try:
+                again = self.grab(item, holder, side, then=(furniture, relation),
+                                  suited_only=True)
+            finally:
+                geo.shapes[item] = shape
+            geo.lift_item(item)
+            robot.attach(side, item, shape, _grasp_taken(again, item))
+            final = self._place(item, furniture, relation, side)
+            return Motion(segments + again.segments + final.segments,
+                          down.planning_time + again.planning_time + final.planning_time,
+                          down.checks + again.checks + final.checks)
+        finally:
+            robot.detach(side)
+            geo.lift_item(item)
+            geo.set_item_pose(item, held_pose)
+            robot.attach(side, item, shape, held.grasp)
 
     def _turn_and_place(self, item: str, furniture: str, relation: str, side: str
                         ) -> Motion:
@@ -1363,33 +1379,12 @@ class Manipulator:
                 except PrimitiveFailure as err:
                     reasons.append(f"setting {item} down turned: {err.reason}")
                     continue
-                segments = [seg for seg in down.segments if seg.kind != "settle"]
-                spot = next(seg.pose for seg in segments if seg.kind == "release")
-                robot.detach(side)
-                geo.drop_item(item, spot)
                 try:
                     # (only the turned grasps: the others would take it as it was)
-                    geo.shapes[item] = replace(shape, grasps=tuple(grasps))
-                    try:
-                        again = self.grab(item, holder, side, then=(furniture, relation),
-                                          suited_only=True)
-                    finally:
-                        geo.shapes[item] = shape
-                    grasp = _grasp_taken(again, item)
-                    geo.lift_item(item)
-                    robot.attach(side, item, shape, grasp)
-                    final = self._place(item, furniture, relation, side)
-                    return Motion(segments + again.segments + final.segments,
-                                  down.planning_time + again.planning_time
-                                  + final.planning_time, down.checks + again.checks
-                                  + final.checks)
+                    return self._take_again_and_place(item, furniture, relation, side, holder,
+                                                      down, grasps=tuple(grasps))
                 except PrimitiveFailure as err:
                     reasons.append(f"turned: {err.reason}")
-                finally:
-                    robot.detach(side)
-                    geo.lift_item(item)
-                    geo.set_item_pose(item, held_pose)
-                    robot.attach(side, item, shape, held.grasp)
         start.restore(robot)
         raise PrimitiveFailure("no_space", f"no turn of {item} fits {furniture}: "
                                            f"{_summarize(reasons)}",
