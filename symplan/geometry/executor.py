@@ -167,10 +167,10 @@ class GroundedExecutor:
 
         ``upcoming``: the rest of the plan (PDDL texts), if known: a grab then takes the item
         with a grasp that suits where the plan puts it next. ``retry``: the action failed
-        before; its base motions and stances are then checked exactly where the travel box
-        fails (``MotionConfig.exact_base``). A first try plans with the box alone: the exact
-        check costs more, and a drive it allows could take the place of another that the box
-        finds."""
+        before; its base motions (and a walk's stances, where the box fits none) are then
+        checked exactly where the travel box fails (``MotionConfig.exact_base``). A first
+        try plans with the box alone: the exact check costs more, and a drive it allows
+        could take the place of another that the box finds."""
         self.planner.config = replace(self.config,
                                       exact_base=self.config.exact_base and retry)
         try:

@@ -338,7 +338,6 @@ class ExactBaseChecker(BaseChecker):
                 for part in arm.held.shape.parts:
                     obj = fcl.CollisionObject(col.geometry(part), fcl.Transform())
                     self.solids.append((obj, inv @ item_pose @ part.matrix))
-        self.exact_checks = 0
 
     def _posed(self, x: float, y: float, yaw: float) -> list[fcl.CollisionObject]:
         world = tf.planar(x, y, yaw)
@@ -349,7 +348,6 @@ class ExactBaseChecker(BaseChecker):
     def _box_touch_is_free(self, c: float, s: float, cx: float, cy: float,
                            touched: list[int]) -> bool:
         ox, oy, _oz = self.offset
-        self.exact_checks += 1
         posed = self._posed(cx - (c * ox - s * oy), cy - (s * ox + c * oy), math.atan2(s, c))
         return not any(_touch(obj, self.obstacle_objects[j]) for j in touched for obj in posed)
 
