@@ -270,12 +270,12 @@ class BaseChecker:
                         np.array((cx[k], cy[k], oz))))
                     touched = [j for j in hits[starts[k]:starts[k + 1]]
                                if _touch(self.box, self.obstacle_objects[j])]
-                    if touched and not self._box_touch_is_free(ck, sk, cx[k], cy[k], touched):
+                    if touched and not self._box_touch_is_free(
+                            float(x[k]), float(y[k]), float(yaw[k]), touched):
                         return False
         return True
 
-    def _box_touch_is_free(self, c: float, s: float, cx: float, cy: float,
-                           touched: list[int]) -> bool:
+    def _box_touch_is_free(self, x: float, y: float, yaw: float, touched: list[int]) -> bool:
         """Is the state whose box touches obstacles ``touched`` free after all? Never, for
         the box itself; ``ExactBaseChecker`` asks the robot's own solids."""
         return False
@@ -345,10 +345,8 @@ class ExactBaseChecker(BaseChecker):
             col.set_pose(obj, world @ local)
         return [obj for obj, _local in self.solids]
 
-    def _box_touch_is_free(self, c: float, s: float, cx: float, cy: float,
-                           touched: list[int]) -> bool:
-        ox, oy, _oz = self.offset
-        posed = self._posed(cx - (c * ox - s * oy), cy - (s * ox + c * oy), math.atan2(s, c))
+    def _box_touch_is_free(self, x: float, y: float, yaw: float, touched: list[int]) -> bool:
+        posed = self._posed(x, y, yaw)
         return not any(_touch(obj, self.obstacle_objects[j]) for j in touched for obj in posed)
 
     def explain(self, x: float, y: float, yaw: float) -> str:

@@ -1274,11 +1274,12 @@ class Manipulator:
             return self._place(item, furniture, relation, side)
         except PrimitiveFailure as err:
             held = self.robot.arms[side].held
-            if err.kind == "no_space" and held is not None \
-                    and reach_relation(self.geo, furniture, relation) == "inside" \
-                    and turned_grasps(self.geo, held.shape, held.grasp, furniture, relation):
+            turns = turned_grasps(self.geo, held.shape, held.grasp, furniture, relation) \
+                if err.kind == "no_space" and held is not None \
+                and reach_relation(self.geo, furniture, relation) == "inside" else []
+            if turns:
                 try:
-                    return self._turn_and_place(item, furniture, relation, side)
+                    return self._turn_and_place(item, furniture, relation, side, turns)
                 except PrimitiveFailure as again:
                     raise PrimitiveFailure(err.kind, err.reason,
                                            [*err.details, *again.details]) from None
@@ -1347,21 +1348,21 @@ class Manipulator:
             geo.set_item_pose(item, held_pose)
             robot.attach(side, item, shape, held.grasp)
 
-    def _turn_and_place(self, item: str, furniture: str, relation: str, side: str
-                        ) -> Motion:
+    def _turn_and_place(self, item: str, furniture: str, relation: str, side: str,
+                        turns: list[tuple[float, list[Grasp]]]) -> Motion:
         """Where no spot fits the held item's heading, which its grasp fixes (a hand comes
         straight in), turn it: set it down on a top nearby turned halfway between its grasp
         and one a quarter turn round it, take it again by that one and put it in. A chicken
         held by its long side goes 0.24 m wide into a lane that fits its 0.18 m side. Only
         for an oblong footprint, and only after a spot search (no motion) found a spot for
-        the turned heading."""
+        the turned heading. ``turns``: the held item's ``turned_grasps``."""
         geo, robot = self.geo, self.robot
         held = robot.arms[side].held
         shape = geo.shapes[item]
         held_pose = geo.item_poses[item].copy()
         start = Pose.of(robot)
         reasons: list[str] = []
-        for delta, grasps in turned_grasps(geo, shape, held.grasp, furniture, relation):
+        for delta, grasps in turns:
             robot.attach(side, item, shape, grasps[0])
             try:
                 self._place(item, furniture, relation, side, probe=True)
