@@ -68,7 +68,9 @@ class MotionConfig:
     planner: str = DEFAULT_PLANNER
     # A query stops after ``max_checks`` checked states (a budget in work, not seconds, so a
     # seeded query gives the same path however loaded the machine is); ``time_limit`` seconds
-    # is only the safety net (None for ``max_checks``: the time limit alone decides).
+    # of this process's CPU time is only the safety net (None for ``max_checks``: the time
+    # limit alone decides). CPU rather than wall seconds, so that other jobs on the machine do
+    # not make the net catch queries that the budget would finish.
     time_limit: float = 10.0
     max_checks: int | None = 10_000
     base_step: float = 0.02  # metres between checked base states
@@ -944,19 +946,20 @@ class MotionPlanner:
 
 class _Budget:
     """OMPL's termination condition: true once the checker has checked ``checks`` more states
-    (the budget that makes a seeded query repeatable), or ``seconds`` have passed (the
-    safety net: hitting it makes the result depend on the machine's load)."""
+    (the budget that makes a seeded query repeatable), or this process has spent ``seconds``
+    of CPU time (the safety net; CPU time barely grows with the machine's load, wall time
+    does)."""
 
     def __init__(self, checker, checks: int | None, seconds: float) -> None:
         self.checker = checker
         self.stop_at = None if checks is None else checker.checks + checks
-        self.deadline = time.perf_counter() + seconds
+        self.deadline = time.process_time() + seconds
         self.timed_out = False
 
     def __call__(self) -> bool:
         if self.stop_at is not None and self.checker.checks >= self.stop_at:
             return True
-        self.timed_out = time.perf_counter() >= self.deadline
+        self.timed_out = time.process_time() >= self.deadline
         return self.timed_out
 
 
