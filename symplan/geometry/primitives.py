@@ -1271,7 +1271,7 @@ class Manipulator:
         into a shelf, level into a basin), the item is set down nearby, taken again with a
         grasp that suits, and put there: a regrasp, within the one action."""
         try:
-            return self._place(item, furniture, relation, side)
+            return self._place_within_reach(item, furniture, relation, side)
         except PrimitiveFailure as err:
             held = self.robot.arms[side].held
             turns = turned_grasps(self.geo, held.shape, held.grasp, furniture, relation) \
@@ -1288,6 +1288,24 @@ class Manipulator:
                 raise
             try:
                 return self._regrasp_and_place(item, furniture, relation, side)
+            except PrimitiveFailure as again:
+                raise PrimitiveFailure(err.kind, err.reason,
+                                       [*err.details, *again.details]) from None
+
+    def _place_within_reach(self, item: str, furniture: str, relation: str, side: str
+                            ) -> Motion:
+        """``_place``; where the arm reached none of its spots and a shelf has spots within
+        reach that stand in front of another item, ``_place`` again with those before the
+        free lanes deeper in. A free lane 0.4 m deep in a fridge is out of reach, and the
+        item it would block can be moved aside by the grab that needs it."""
+        try:
+            return self._place(item, furniture, relation, side)
+        except PrimitiveFailure as err:
+            if err.kind != "unreachable" or \
+                    reach_relation(self.geo, furniture, relation) != "inside":
+                raise
+            try:
+                return self._place(item, furniture, relation, side, within_reach=True)
             except PrimitiveFailure as again:
                 raise PrimitiveFailure(err.kind, err.reason,
                                        [*err.details, *again.details]) from None
@@ -1394,14 +1412,16 @@ class Manipulator:
     def _place(self, item: str, furniture: str, relation: str, side: str,
                regions: tuple[Region, ...] | None = None, light: bool = False,
                avoid: Callable[[np.ndarray], bool] | None = None, tries: int = 40,
-               turn: float = 0.0, probe: bool = False) -> Motion:
+               turn: float = 0.0, probe: bool = False, within_reach: bool = False
+               ) -> Motion:
         """``place`` without the regrasp (``regions``: on those support regions instead of
         the piece's own, e.g. the bare top of a cabinet where an item is set down for a
         moment; ``light``: fewer spots, stances and torso heights, for such a set-down,
         which has other places to try; ``avoid(pose)``: spots not to use; ``tries``: spots
         sampled per region and search; ``turn``: radians the heading turns off a straight
         approach, for a set-down before a regrasp by another side; ``probe``: only whether
-        a spot is found, an empty motion, no arm motion planned)."""
+        a spot is found, an empty motion, no arm motion planned; ``within_reach``: see
+        ``find_spot``)."""
         geo, robot = self.geo, self.robot
         arm = robot.arms[side]
         if arm.held is None or arm.held.item != item:
@@ -1469,7 +1489,8 @@ class Manipulator:
                              tries=tries * OPENING_SAMPLES if behind_opening[0] and one_level
                              else tries, straight_first=one_level,
                              accept=accept, yaws=self._place_yaws(a_item, side_grasp, turn),
-                             regions=search, keep_front=PUT_BACK if reach == "inside" else 0.0)
+                             regions=search, keep_front=PUT_BACK if reach == "inside" else 0.0,
+                             within_reach=within_reach)
             if spot is not None:
                 spots.append(spot)
             if len(spots) >= (2 if light else 3):

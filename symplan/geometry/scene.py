@@ -646,7 +646,8 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
               rng: np.random.Generator, hint=None, tries: int = 60,
               regions: tuple[Region, ...] | None = None, accept=None,
               yaws: list[float] | None = None, keep_front: float = 0.0,
-              straight_first: bool = False) -> np.ndarray | None:
+              straight_first: bool = False, within_reach: bool = False
+              ) -> np.ndarray | None:
     """A collision-free upright pose for an item of ``shape`` on/in ``holder``.
 
     The symbolic ``hint`` (a world point, from ``slot_position``) picks the region first: the
@@ -662,6 +663,9 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
     leaves the front of a small cavity free for the next item: two cupcakes go into a
     microwave one behind the other, where beside each other the hand has no room).
     ``straight_first``: inside, spots at the first of ``yaws`` before the turned ones.
+    ``within_reach``: inside, a spot within reach whose lane is not free (it stands in front
+    of another item, which a grab then moves aside) comes before a free lane deeper in: for
+    a put that found the deep spots out of the arm's reach.
     """
     model = geo.models[holder]
     frame = geo.frames[holder]
@@ -737,20 +741,26 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             turned = straight_first and bool(yaws) and abs(sp[2] - yaws[0]) > 1e-9
             keyed.append(((not free, blocks, deep, in_front, turned, slack,
                            -round(sp[0] / 0.05),
-                           0 if (hinted and k == 0) else 1), k, sp, (free, free and deep)))
+                           0 if (hinted and k == 0) else 1), k, sp, (free, deep)))
         cache[idx] = [(sp, kind) for _key, _k, sp, kind in sorted(keyed)]
         return cache[idx]
 
     z_gap = shape.half_height + GAP
-    # A free lane within reach on any level, then a free lane deeper in, then the rest.
-    passes = ((True, False), (True, True), (False, False)) if relation == "inside" \
-        else ((True, False),)
-    for reachable in passes:
+    # Each pass: the (free lane, deeper than an arm reaches) kinds it takes. A free lane
+    # within reach on any level, then a free lane deeper in, then the rest (or, with
+    # ``within_reach``, the rest within reach before the free lanes deeper in).
+    if relation != "inside":
+        passes: tuple[tuple[tuple[bool, bool], ...], ...] = (((True, False),),)
+    elif within_reach:
+        passes = (((True, False),), ((False, False),), ((True, True),), ((False, True),))
+    else:
+        passes = (((True, False),), ((True, True),), ((False, False), (False, True)))
+    for kinds in passes:
         for idx, region in enumerate(candidates):
             if shape.size[2] + GAP > region.clearance:
                 continue
             for (x, y, yaw), kind in ordered(idx, region):
-                if kind != reachable:
+                if kind not in kinds:
                     continue
                 hx, hy = half_footprint(shape, yaw)
                 if abs(x - region.center[0]) > region.half[0] - hx + 1e-9 \
