@@ -32,7 +32,10 @@ PLINTH = 0.12  # metres: no interior level lower than this above the floor
 BASIN_DEPTH = 0.20  # metres: a sink's basin, rim to bottom
 PANEL = 0.02  # side, back, shelf thickness
 DOOR = 0.02  # leaf thickness
-OPEN_ANGLE = math.pi / 2
+OPEN_ANGLE = math.pi / 2  # a leaf square to the front: how far every opening swings first
+# How far a hinge lets a leaf swing at most: kitchen cabinet hinges open 110-170 degrees. Past
+# OPEN_ANGLE a leaf folds back beside the piece, out of the space in front of its opening.
+WIDEST_ANGLE = math.radians(165)
 HANDLE_STANDOFF = 0.035  # gap between the door face and the handle bar
 HANDLE_BAR = 0.014
 DOUBLE_DOOR_WIDTH = 0.85  # wider openables get two leaves
@@ -60,6 +63,7 @@ class Leaf:
     parts: tuple[Part, ...]
     handle: tuple[float, float, float]  # the bar's centre in the hinge frame
     open_angle: float = OPEN_ANGLE
+    widest_angle: float = WIDEST_ANGLE
 
     def hinge_pose(self, angle: float) -> np.ndarray:
         """Furniture-frame pose of the hinge frame when the leaf is opened by ``angle``."""
@@ -238,6 +242,27 @@ def _container(piece: Furniture, d: float, w: float, h: float, color) -> Furnitu
             ]
             leaves.append(Leaf(hinge, sign, tuple(leaf_parts), (bar_x, hy, hz)))
     return FurnitureModel(piece, tuple(parts), tuple(leaves), tuple(regions), button)
+
+
+def door_span(model: FurnitureModel) -> tuple[float, float] | None:
+    """Lateral limits (furniture-frame y) of a piece's door opening with its leaves fully
+    open, as its parts stand: from the inner face of a leaf open beside its hinge (the leaf
+    stands ``DOOR`` thick in front of the stile) or a side panel, to the other leaf or the
+    control strip. None without leaves. (``scene.leaf_jambs`` measures the stile and leaf
+    from the level's side wall, which is ``WALL - INSET`` thick there, not from the piece's
+    outer side, so its opening is 3.8 cm narrower on a hinge side than this one.)"""
+    if not model.leaves:
+        return None
+    w = model.piece.size[1] - 2 * INSET
+    lo, hi = -w / 2 + PANEL, w / 2 - PANEL
+    for leaf in model.leaves:
+        if leaf.sign < 0:  # hinged on the low-y edge: open, it stands on the hinge's +y side
+            lo = max(lo, leaf.hinge[1] + DOOR)
+        else:
+            hi = min(hi, leaf.hinge[1] - DOOR)
+    if model.button is not None:
+        hi = min(hi, w / 2 - STRIP * w)
+    return lo, hi
 
 
 def _handle_z(piece: Furniture, h: float) -> float:

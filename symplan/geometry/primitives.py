@@ -13,14 +13,14 @@ Everything random draws from the caller's ``numpy.random.Generator``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from symplan.geometry import collision as col
 from symplan.geometry import transforms as tf
-from symplan.geometry.furniture import DOOR, INSET, FurnitureModel, Region
+from symplan.geometry.furniture import DOOR, INSET, FurnitureModel, Leaf, Region, door_span
 from symplan.geometry.motion import (
     ArmChecker,
     BaseChecker,
@@ -99,7 +99,7 @@ class Segment:
     grasp: Grasp | None = None
     pose: np.ndarray | None = None  # release: where the item is let go
     furniture: str | None = None
-    value: float | bool | None = None  # door: angle after; switch: on/off
+    value: float | tuple[float, ...] | bool | None = None  # door: leaf angles after; switch
 
 
 @dataclass
@@ -153,7 +153,7 @@ class Motion:
             elif seg.kind == "settle":
                 settle(geo, seg.item)
             elif seg.kind == "door":
-                geo.set_door(seg.furniture, float(seg.value))
+                geo.set_door(seg.furniture, seg.value)
                 if on_state:
                     on_state("door")
             elif seg.kind == "switch":
@@ -289,6 +289,18 @@ def leaf_sweep(geo: GeometricScene, furniture: str, margin: float = 0.03) -> np.
                     local = leaf.hinge_pose(angle) @ np.array([off, sign * r, 0.0, 1.0])
                     pts.append(local[:2])
     return np.array(pts).reshape(-1, 2)
+
+
+def leaf_objects(geo: GeometricScene, furniture: str, k: int, leaf: Leaf, angle: float
+                 ) -> list:
+    """Fresh FCL objects of leaf ``k`` of ``furniture`` opened by ``angle``."""
+    pose = geo.leaf_pose(furniture, k, angle)
+    objs = []
+    for part in leaf.parts:
+        obj = col.fcl.CollisionObject(col.geometry(part), col.fcl.Transform())
+        col.set_pose(obj, pose @ part.matrix)
+        objs.append(obj)
+    return objs
 
 
 def door_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,
@@ -805,6 +817,12 @@ def rest_config(geo: GeometricScene, robot: MobileManipulator, side: str) -> np.
     tuck's way, the tuck turned outward, or last the arm raised (``READY``, turned outward:
     a tray carried over the middle of the shoulder plate leaves no tuck free), checked here
     and at travel height; the tuck when none is free (the planner then says what it hits)."""
+    return next(rest_configs(geo, robot, side), np.array(TUCK))
+
+
+def rest_configs(geo: GeometricScene, robot: MobileManipulator, side: str
+                 ) -> Iterator[np.ndarray]:
+    """The free waiting poses of ``rest_config``, in its order."""
     checker = ArmChecker(geo, robot, side)
     out = -1.0 if side == "right" else 1.0
     for base, variants in ((TUCK, REST_VARIANTS), (READY, READY_VARIANTS)):
@@ -813,8 +831,7 @@ def rest_config(geo: GeometricScene, robot: MobileManipulator, side: str) -> np.
             q[0] += out * turn
             q[1] += raise_
             if checker.valid(q) and _free_at_travel_lift(geo, robot, side, q):
-                return q
-    return np.array(TUCK)
+                yield q
 
 
 def tuck_or_carry(geo: GeometricScene, robot: MobileManipulator, side: str,
@@ -936,11 +953,17 @@ class Manipulator:
         """Both arms in their tuck/carry configuration and the torso at travel height."""
         for side in ("right", "left"):
             arm = self.robot.arms[side]
-            if arm.held is not None and ArmChecker(self.geo, self.robot, side).valid(arm.q) \
+            free = ArmChecker(self.geo, self.robot, side).valid(arm.q)
+            if arm.held is not None and free \
                     and _free_at_travel_lift(self.geo, self.robot, side, arm.q):
                 # Already holding it in a carry pose (the grab ended in one) that is still
                 # free: a fresh one may not be, with the other hand's load beside it now.
                 continue
+            if not free:
+                # The two arms' checks do not always agree (docs/geometry.md, *Limits*): the
+                # other arm may hold its load where this arm's check has them touch, though
+                # that arm's check passed. Moved to another carry pose, it frees this one.
+                self._other_arm_aside(motion, side, freeing=True)
             goal = tuck_or_carry(self.geo, self.robot, side, self.rng)
             if float(np.max(np.abs(goal - arm.q))) > 1e-6:
                 motion.add_path("arm", self.planner.plan_arm(self.geo, self.robot, side, goal,
@@ -1047,15 +1070,28 @@ class Manipulator:
         finally:
             saved.restore(self.robot)
 
-    def _other_arm_aside(self, motion: Motion, side: str) -> bool:
+    def _other_arm_aside(self, motion: Motion, side: str, freeing: bool = False) -> bool:
         """Move the arm that is not ``side`` out of its way: an empty arm to its tuck, a
         holding one to the carry pose most unlike its present one (of the first few that
-        are free). False when none can be reached."""
+        are free). ``freeing``: an empty arm to a waiting pose from which the check of arm
+        ``side`` finds that arm free, first (the two arms' checks do not always agree:
+        docs/geometry.md, *Limits*). False when none can be reached."""
         geo, robot = self.geo, self.robot
         other = "left" if side == "right" else "right"
         arm = robot.arms[other]
-        if arm.held is None:
+        if arm.held is None and not freeing:
             goals = [rest_config(geo, robot, other)]
+        elif arm.held is None:
+            here = arm.q.copy()
+
+            def frees(q: np.ndarray) -> bool:
+                robot.set_arm(other, q)
+                ok = ArmChecker(geo, robot, side).valid(robot.arms[side].q)
+                robot.set_arm(other, here)
+                return ok
+
+            goals = [q for q in rest_configs(geo, robot, other) if frees(q)][:2] \
+                or [rest_config(geo, robot, other)]
         else:
             found = []
             for q in carry_configs(geo, robot, other, arm.held.grasp, arm.held.item, self.rng):
@@ -1390,7 +1426,7 @@ class Manipulator:
             finally:
                 robot.attach(side, item, shape, held.grasp)
                 geo.set_item_pose(item, held_pose)
-            for holder, regions in set_down_places(geo, robot, furniture, most=2):
+            for holder, regions in set_down_places(geo, robot, furniture, most=3):
                 start.restore(robot)
                 try:
                     down = self._place(item, holder, "on", side, regions=regions, light=True,
@@ -1450,11 +1486,31 @@ class Manipulator:
         # a raised one is reached from further back (see below).
         one_level = len(spans) == 1
         holder_T_world = tf.invert(geo.frame(furniture))
+        # Through a door's opening and then sideways behind a jamb (``slide_poses``): only
+        # into a one-level cavity, by a hand that comes in from the front.
+        door = door_span(geo.models[furniture]) if one_level and side_grasp else None
+        slides: dict[bytes, tuple[float, float]] = {}  # a spot -> (lateral shift, let-go back)
+        in_pocket = [False]  # whether the current search wants spots behind a jamb
+        if door is not None and wide_for(shape, self._place_yaws(a_item, side_grasp, turn)[0],
+                                         door):
+            # An item wider than half the opening (a chicken) goes behind a jamb first, as
+            # far to the side as the hand lets it: in the middle it would leave the next one
+            # of its size no way in beside it.
+            searches = [(regions, False)] + searches
+            in_pocket[0] = True
+        pocket_searches = 1 if in_pocket[0] else 0
 
         def accept(pose: np.ndarray) -> bool:
             if avoid is not None and avoid(pose):
                 return False
-            if behind_opening[0] and not within_opening(holder_T_world @ pose, shape, spans):
+            local = holder_T_world @ pose
+            if behind_opening[0] and not within_opening(local, shape, spans):
+                return False
+            # (only the search for such a spot slides: elsewhere a spot behind a jamb fails
+            # its sweeps, as before; sliding there too moved an oven's layout, and the plan
+            # of benchmark task 8 failed earlier)
+            slid = in_pocket[0] and abs(into_span(local, shape, door)) > 1e-9
+            if in_pocket[0] and not slid:
                 return False
             if side_grasp:
                 a = pose[:3, :3] @ a_item
@@ -1474,25 +1530,55 @@ class Manipulator:
             over = over_top(pose, shape, world)
             for height in (raise_by, *LIFT_OVER) if reach == "inside" else (raise_by,):
                 poses = place_poses(geo, furniture, world, reach, height, level, over)
-                if sweep_clear(geo, robot, poses[:3], shape, grasp):
-                    raises[pose.tobytes()] = height
-                    break
+                if slid:
+                    back = let_go_back(robot, shape, pose, world, level)
+                    if back is None:
+                        return False
+                    # in through the opening and sideways with the item, out with the
+                    # open hand alone (the item is not in the scene yet: the exact checks
+                    # of the motion see it)
+                    for margin in SLIDE_MARGINS:
+                        shift = into_span(local, shape, door, margin)
+                        moves = slide_poses(geo, furniture, poses, shift, back, level)
+                        if sweep_clear(geo, robot, moves[:4], shape, grasp) \
+                                and sweep_clear(geo, robot, moves[5:]):
+                            slides[pose.tobytes()] = (shift, back)
+                            break
+                    else:
+                        continue
+                elif not sweep_clear(geo, robot, poses[:3], shape, grasp):
+                    continue
+                raises[pose.tobytes()] = height
+                break
             else:
                 return False
             moved, turned = geo.settle_drift(item, pose)
             return moved <= STABLE_DRIFT[0] and turned <= STABLE_DRIFT[1]
 
         spots = []
-        for search, behind_opening[0] in searches:
+        # (in a one-level cavity the searches rank the back-most spots first but for the
+        # second within the opening, which keeps the front-most behind ``PUT_BACK``, tried
+        # last, from every stance: from a stance kept back by a raised microwave's counter
+        # the back may be out of reach, and a pound cake found no arm posture at any back
+        # spot)
+        fronted: list[np.ndarray] = []
+        for k_search, (search, behind_opening[0]) in enumerate(searches):
+            in_pocket[0] = k_search < pocket_searches
             # (within the opening, a hand's lane leaves a narrow band: more samples there)
             spot = find_spot(geo, furniture, relation, shape, self.rng,
-                             tries=tries * OPENING_SAMPLES if behind_opening[0] and one_level
-                             else tries, straight_first=one_level,
+                             tries=tries * OPENING_SAMPLES
+                             if (behind_opening[0] or in_pocket[0]) and one_level else tries,
+                             straight_first=one_level, hug=in_pocket[0],
+                             from_back=k_search != pocket_searches + 1,
                              accept=accept, yaws=self._place_yaws(a_item, side_grasp, turn),
                              regions=search, keep_front=PUT_BACK if reach == "inside" else 0.0,
                              within_reach=within_reach)
+            if spot is not None and in_pocket[0]:
+                spot = self._snug(furniture, spot, shape, accept)
             if spot is not None:
                 spots.append(spot)
+                if one_level and k_search == pocket_searches + 1:
+                    fronted.append(spot)
             if len(spots) >= (2 if light else 3):
                 break
         # In a one-level cavity, a spot nearer the front than ``PUT_BACK`` comes after those
@@ -1521,17 +1607,23 @@ class Manipulator:
             last = "no placement was reachable"
             holding = ArmChecker(geo, robot, side)
 
+            at = [3]  # the index of the pose where the item is let go
+
             def valid(k: int, q: np.ndarray) -> bool:
-                return holding.valid(q) if k < 3 else True  # down to just above the spot
+                return holding.valid(q) if k < at[0] else True  # down to just above the spot
 
             deeper, kind = None, "place"  # a failure past IK says more than one at IK
             seen: list[str] = []
             for spot in chosen[0]:
                 world = spot @ grasp.item_T_grasp
+                level = level_moves(shape, world, relation)
                 poses = place_poses(geo, furniture, world, relation,
-                                    raises.get(spot.tobytes(), raise_by),
-                                    level_moves(shape, world, relation),
+                                    raises.get(spot.tobytes(), raise_by), level,
                                     over_top(spot, shape, world))
+                slide = slides.get(spot.tobytes())
+                if slide is not None:
+                    poses = slide_poses(geo, furniture, poses, *slide, level)
+                at[0] = 4 if slide is not None else 3
                 qs = ik_chain(robot, side, poses, self.rng, restarts=6 if light else 14,
                               valid=valid)
                 if qs is None:
@@ -1539,7 +1631,7 @@ class Manipulator:
                     seen.append(last)
                     continue
                 try:
-                    self._place_with(motion, item, side, spot, qs)
+                    self._place_with(motion, item, side, spot, qs, at=at[0])
                     return
                 except PrimitiveFailure as err:
                     deeper = deeper or err.reason
@@ -1552,6 +1644,15 @@ class Manipulator:
         # first stance that reaches a spot at the front would otherwise put the item there
         # and leave the next one no way past it.
         groups = [behind, ahead] if behind and ahead else [spots]
+        # A spot behind a jamb (the item slid there out of the next one's way) from every
+        # stance before the others: the first stance that reaches one in the middle of the
+        # opening would otherwise put the item there.
+        slid = [s for s in spots if s.tobytes() in slides]
+        if slid and len(slid) < len(spots):
+            groups = [slid] + [[s for s in g if s.tobytes() not in slides] for g in groups]
+        if fronted and len(fronted) < len(spots):
+            groups = [[s for s in g if s is not fronted[0]] for g in groups] + [fronted]
+        groups = [g for g in groups if g]
         failures: list[PrimitiveFailure] = []
         for chosen[0] in groups:
             try:
@@ -1565,6 +1666,29 @@ class Manipulator:
         raise PrimitiveFailure(last.kind, last.reason,
                                [d for err in failures for d in err.details]) from None
 
+    def _snug(self, furniture: str, spot: np.ndarray, shape: ItemShape,
+              accept: Callable[[np.ndarray], bool]) -> np.ndarray:
+        """``spot`` (behind a door's jamb) moved further toward the side wall it is nearer,
+        ``SNUG_STEP`` at a time, while the item fits there and ``accept`` passes: the
+        sampled spots seldom fall within a centimetre of where the hand stops it, and each
+        centimetre it leaves is taken from the next item's way in."""
+        frame = self.geo.frame(furniture)
+        local = tf.invert(frame) @ spot
+        toward = -1.0 if local[1, 3] < 0 else 1.0
+        region = _level_under(local, shape, list(self.geo.models[furniture].regions))
+        hy = half_footprint(shape, math.atan2(local[1, 0], local[0, 0]))[1]
+        best = spot
+        for k in range(1, int(SNUG_MOST / SNUG_STEP) + 1):
+            moved = local.copy()
+            moved[1, 3] += toward * SNUG_STEP * k
+            if region is None or abs(moved[1, 3] - region.center[1]) > region.half[1] - hy:
+                break  # (the level's usable width, as the symbolic slot has it)
+            pose = frame @ moved
+            if self.geo.collides(shape_objects(shape, pose)) or not accept(pose):
+                break
+            best = pose
+        return best
+
     @staticmethod
     def _place_yaws(a_item: np.ndarray, side_grasp: bool, turn: float = 0.0) -> list[float]:
         # (a pitched approach has the heading of its horizontal part)
@@ -1577,11 +1701,15 @@ class Manipulator:
             return [base + turn]
         return [base, base + 0.25, base - 0.25]
 
-    def _place_with(self, motion: Motion, item: str, side: str, spot: np.ndarray, qs) -> None:
-        """Plan to a staging pose outside, go straight in above the spot, set the item down,
-        open, come straight out, plan to the tuck."""
+    def _place_with(self, motion: Motion, item: str, side: str, spot: np.ndarray, qs,
+                    at: int = 3) -> None:
+        """Plan to a staging pose outside, go straight in above the spot (through the
+        door's opening and sideways, where ``slide_poses`` made ``qs``), set the item down,
+        open, come straight out (back off and sideways first), plan to the tuck. ``at``:
+        the index in ``qs`` of the configuration that lets go."""
         geo, robot, planner = self.geo, self.robot, self.planner
-        stage, pre, above, at, back, out = qs
+        stage, ins, above, at_q, outs = qs[0], qs[1:at - 1], qs[at - 1], qs[at], qs[at + 1:]
+        back, out = outs[0], outs[-1]
         mark = len(motion.segments)
         arm = robot.arms[side]
         start_q = arm.q.copy()
@@ -1590,13 +1718,14 @@ class Manipulator:
             holding = ArmChecker(geo, robot, side)
             motion.add_path("arm", planner.plan_arm(geo, robot, side, stage, self.rng,
                                                     checker=holding), side)
-            motion.add_path("arm", straight(planner, holding, stage, pre, "moving in"), side)
-            motion.add_path("arm", straight(planner, holding, pre, above, "moving in"), side)
+            for a, b in zip([stage, *ins], [*ins, above], strict=True):
+                motion.add_path("arm", straight(planner, holding, a, b, "moving in"), side)
             robot.set_arm(side, above)
             # The last centimetres down end with the item on its support: let it touch.
             touching = ArmChecker(geo, robot, side, ignore=frozenset({spot_owner(geo, spot)}))
-            motion.add_path("arm", straight(planner, touching, above, at, "setting down"), side)
-            robot.set_arm(side, at)
+            motion.add_path("arm", straight(planner, touching, above, at_q, "setting down"),
+                            side)
+            robot.set_arm(side, at_q)
             motion.segments.append(Segment("release", side=side, item=item, pose=spot))
             robot.detach(side)
             geo.drop_item(item, spot)
@@ -1610,10 +1739,11 @@ class Manipulator:
                                                       f"arm touches "
                                                       f"{stay.explain(robot.arms[other].q)}")
                 away = ArmChecker(geo, robot, side, ignore=frozenset({item}))
-                motion.add_path("arm", straight(planner, away, at, back, "letting go"), side)
+                motion.add_path("arm", straight(planner, away, at_q, back, "letting go"), side)
                 robot.set_arm(side, back)
                 free = ArmChecker(geo, robot, side)
-                motion.add_path("arm", straight(planner, free, back, out, "pulling out"), side)
+                for a, b in zip(outs, outs[1:], strict=False):
+                    motion.add_path("arm", straight(planner, free, a, b, "pulling out"), side)
                 robot.set_arm(side, out)
                 motion.segments.append(Segment("settle", item=item))
                 rest = rest_config(geo, robot, side)
@@ -1645,23 +1775,23 @@ class Manipulator:
         handle_z = float(geo.handle_pose(furniture, 0)[2, 3])
 
         def attempt(motion: Motion) -> None:
-            for k in range(len(model.leaves)):
-                last: PrimitiveFailure | None = None
-                for arm in self._sides_toward(geo.handle_pose(furniture, k)[:3, 3]):
-                    try:
-                        self._reach_leaf(motion, furniture, k, arm, open_)
-                        break
-                    except PrimitiveFailure as err:
-                        last = err
-                else:
-                    raise last
+            narrowed = self._make_room(motion, furniture) if open_ else {}
             try:
-                self._swing(motion, furniture, target)
-            except PrimitiveFailure as err:
-                if err.kind != "robot_in_way":
-                    raise
-                self._step_aside(motion, furniture)
-                self._swing(motion, furniture, target)
+                for k in range(len(model.leaves)):
+                    self._reach_leaf_either(motion, furniture, k, open_)
+                try:
+                    end = self._swing(motion, furniture, target)
+                except PrimitiveFailure as err:
+                    if err.kind != "robot_in_way":
+                        raise
+                    self._step_aside(motion, furniture)
+                    end = self._swing(motion, furniture, target)
+                if open_:
+                    self._swing_wider(motion, furniture, end)
+            except PrimitiveFailure:
+                for fid, angles in narrowed.items():
+                    geo.set_door(fid, angles)
+                raise
 
         # A handle sticks out of the front: stand back so the arm is not folded against it.
         try:
@@ -1770,31 +1900,46 @@ class Manipulator:
                                                 checker=free), side)
         robot.set_arm(side, rest)
 
-    def _swing(self, motion: Motion, furniture: str, target: float) -> None:
-        """Swing the leaves to ``target``: every intermediate angle must be free of the robot
-        and of the scene around the piece."""
+    def _reach_leaf_either(self, motion: Motion, furniture: str, k: int, open_: bool
+                           ) -> None:
+        """``_reach_leaf`` with the free arm on the handle's side, else the other one."""
+        last: PrimitiveFailure | None = None
+        for arm in self._sides_toward(self.geo.handle_pose(furniture, k)[:3, 3]):
+            try:
+                self._reach_leaf(motion, furniture, k, arm, open_)
+                return
+            except PrimitiveFailure as err:
+                last = err
+        raise last
+
+    def _swing_managers(self, furniture: str) -> tuple[object, object]:
+        """FCL managers of the robot as it stands and of the scene less ``furniture``."""
         geo, robot = self.geo, self.robot
-        start = geo.doors[furniture].angle
-        n = max(1, math.ceil(abs(target - start) / SWING_STEP))
         robot_objects = list(robot.body_objects.values())
         for arm in robot.arms.values():
             arm.place_objects(arm.q)
             robot_objects += arm.all_objects()
-        robot_manager = col.new_manager(robot_objects)
         others = geo.obstacle_owners(frozenset({furniture}))
-        scene_manager = col.new_manager([obj for owner in others
-                                         for obj in geo.objects.objects(owner)])
-        angles = [start + (target - start) * (i / n) for i in range(1, n + 1)]
+        return col.new_manager(robot_objects), col.new_manager(
+            [obj for owner in others for obj in geo.objects.objects(owner)])
+
+    def _swing(self, motion: Motion, furniture: str, target: float | list[float],
+               start: list[float] | None = None) -> list[float]:
+        """Swing the leaves from ``start`` (per leaf; by default where they stand) to
+        ``target`` (one angle for all, or one per leaf): every intermediate angle must be
+        free of the robot and of the scene around the piece. Returns the leaves' angles."""
+        geo = self.geo
         leaves = geo.models[furniture].leaves
-        for angle in angles:
+        begin = list(geo.doors[furniture].angles) if start is None else list(start)
+        end = [float(target)] * len(leaves) if np.ndim(target) == 0 else list(target)
+        n = max(1, math.ceil(max(abs(e - b) for b, e in zip(begin, end, strict=True))
+                             / SWING_STEP))
+        robot_manager, scene_manager = self._swing_managers(furniture)
+        steps = [[b + (e - b) * (i / n) for b, e in zip(begin, end, strict=True)]
+                 for i in range(1, n + 1)]
+        for angles in steps:
             for k, leaf in enumerate(leaves):
-                pose = geo.leaf_pose(furniture, k, angle)
-                objs = []
-                for part in leaf.parts:
-                    obj = col.fcl.CollisionObject(col.geometry(part), col.fcl.Transform())
-                    col.set_pose(obj, pose @ part.matrix)
-                    objs.append(obj)
-                for obj in objs:
+                for obj in leaf_objects(geo, furniture, k, leaf, angles[k]):
                     if col.any_collision(robot_manager, obj):
                         raise PrimitiveFailure("robot_in_way", f"the door of {furniture} would "
                                                                "hit the robot")
@@ -1803,8 +1948,65 @@ class Manipulator:
                         what = ", ".join(sorted(hit)) or "something"
                         raise PrimitiveFailure("blocked", f"the door of {furniture} would hit "
                                                           f"{what}")
-        for angle in angles:
-            motion.segments.append(Segment("door", furniture=furniture, value=angle))
+        for angles in steps:
+            motion.segments.append(Segment("door", furniture=furniture, value=tuple(angles)))
+        return end
+
+    def _swing_wider(self, motion: Motion, furniture: str, start: list[float]) -> None:
+        """Past the square opening, each leaf swings on as far as its hinge lets it
+        (``Leaf.widest_angle``) until it would meet the robot or something beside the piece:
+        a leaf folded back beside a cabinet leaves the space in front of the opening to a
+        robot that opened it from beside the swing (a table behind leaves no room in front
+        while a leaf stands square), as a person pushes a door wide."""
+        geo = self.geo
+        leaves = geo.models[furniture].leaves
+        robot_manager, scene_manager = self._swing_managers(furniture)
+        wide = list(start)
+        for k, leaf in enumerate(leaves):
+            while wide[k] + SWING_STEP <= leaf.widest_angle + 1e-9:
+                objs = leaf_objects(geo, furniture, k, leaf, wide[k] + SWING_STEP)
+                if any(col.any_collision(robot_manager, o) or col.any_collision(scene_manager, o)
+                       for o in objs):
+                    break
+                wide[k] += SWING_STEP
+        if wide != list(start):
+            self._swing(motion, furniture, wide, start)
+
+    def _make_room(self, motion: Motion, furniture: str) -> dict[str, list[float]]:
+        """Push back to square (``Leaf.open_angle``) each leaf of a neighbour that
+        ``_swing_wider`` folded into the sweep of ``furniture``'s leaves, so that they can
+        open: the neighbour stays open. The scene is left as the pushes leave it (planning
+        goes on from there); returns the neighbours' angles before, to restore on failure."""
+        geo = self.geo
+        leaves = geo.models[furniture].leaves
+        sweep = col.new_manager([obj for k, leaf in enumerate(leaves)
+                                 for angle in np.arange(0.0, leaf.open_angle + 1e-9, SWING_STEP)
+                                 for obj in leaf_objects(geo, furniture, k, leaf, float(angle))])
+        before: dict[str, list[float]] = {}
+        try:
+            for other, state in geo.doors.items():
+                if other == furniture:
+                    continue
+                others = geo.models[other].leaves
+                back = list(state.angles)
+                for j, leaf in enumerate(others):
+                    if state.angles[j] > leaf.open_angle + 1e-6 and any(
+                            col.any_collision(sweep, o)
+                            for o in geo.objects.objects(leaf_owner(other, j))):
+                        back[j] = leaf.open_angle
+                if back == state.angles:
+                    continue
+                for j in range(len(others)):
+                    if back[j] != state.angles[j]:
+                        self._reach_leaf_either(motion, other, j, False)
+                self._swing(motion, other, back)
+                before[other] = list(state.angles)
+                geo.set_door(other, back)
+        except PrimitiveFailure:
+            for other, angles in before.items():
+                geo.set_door(other, angles)
+            raise
+        return before
 
     # ------------------------------------------------------------------ switches
     def switch(self, furniture: str, on: bool) -> Motion:
@@ -1894,15 +2096,14 @@ class Manipulator:
         # Taken again at once: no physics settle, the item stays where the hand let it go.
         segments = [seg for seg in put.segments if seg.kind != "settle"]
         spot = next(seg.pose for seg in segments if seg.kind == "release")
-        door = geo.doors.get(furniture)
-        angle = door.angle if door is not None else None
+        doors = {fid: list(leaves.angles) for fid, leaves in geo.doors.items()}
         robot.detach(side)
         geo.drop_item(item, spot)
         try:
             job = plan()
             for seg in job.segments:
                 if seg.kind == "door":
-                    geo.set_door(seg.furniture, float(seg.value))
+                    geo.set_door(seg.furniture, seg.value)
             back = self.grab(item, holder, side)
             motion = Motion(segments + job.segments + back.segments,
                             put.planning_time + job.planning_time + back.planning_time,
@@ -1917,8 +2118,9 @@ class Manipulator:
                 self._return_to(motion, furniture)
             return motion
         finally:
-            if angle is not None and abs(geo.doors[furniture].angle - angle) > 1e-9:
-                geo.set_door(furniture, angle)
+            for fid, angles in doors.items():  # (a neighbour's leaf pushed back too)
+                if geo.doors[fid].angles != angles:
+                    geo.set_door(fid, angles)
             geo.lift_item(item)
             geo.set_item_pose(item, held_pose)
             robot.attach(side, item, held.shape, held.grasp)
@@ -2122,6 +2324,85 @@ def within_opening(local: np.ndarray, shape: ItemShape, spans: list[Region]) -> 
         return False
     hy = half_footprint(shape, math.atan2(local[1, 0], local[0, 0]))[1]
     return abs(float(local[1, 3]) - span.center[1]) <= span.half[1] - hy + 1e-9
+
+
+# Metres an item slid behind a jamb keeps from the jamb where it passes the opening: more
+# where the opening leaves room (the exact checks of the motion find a graze the sweeps'
+# 4 cm steps miss), less where an item already inside leaves the next one 1 cm in all.
+SLIDE_MARGINS = (0.01, 0.005)
+
+
+def into_span(local: np.ndarray, shape: ItemShape, door: tuple[float, float],
+              margin: float = SLIDE_MARGINS[0]) -> float:
+    """The lateral shift (holder frame y) that brings an item at ``local`` (in the holder's
+    frame), footprint and all, within a door's opening (``door_span``) with ``margin`` to
+    spare: 0 where it stands within it (straight in, as it is, the sweeps of the hand and
+    the item decide)."""
+    hy = half_footprint(shape, math.atan2(local[1, 0], local[0, 0]))[1]
+    y = float(local[1, 3])
+    if door[0] + hy - 1e-9 <= y <= door[1] - hy + 1e-9:
+        return 0.0
+    lo, hi = door[0] + hy + margin, door[1] - hy - margin
+    if lo > hi + 1e-9:
+        return 0.0  # wider than the opening: no shift brings it in (the sweeps say no)
+    return float(np.clip(y, lo, hi)) - y
+
+
+def wide_for(shape: ItemShape, yaw: float, door: tuple[float, float]) -> bool:
+    """Whether two items of ``shape`` at heading ``yaw`` (holder frame) do not pass a door's
+    opening side by side: the first must then stand behind a jamb (a chicken 0.18 m wide
+    and a microwave's 0.335 m)."""
+    return 4 * half_footprint(shape, yaw)[1] > door[1] - door[0]
+
+
+SLIDE_CLEAR = 0.01  # metres the open hand keeps from an item let go before it slides out
+SNUG_STEP = 0.005  # metres a spot behind a jamb is moved toward its wall at a time ...
+SNUG_MOST = 0.05  # ... at most this far in all
+
+
+def let_go_back(robot: MobileManipulator, shape: ItemShape, pose: np.ndarray,
+                grasp_world: np.ndarray, level: bool) -> float | None:
+    """How far the open hand backs off along its approach (horizontally for ``level``)
+    from an item let go at ``pose`` until it touches it nowhere, plus ``SLIDE_CLEAR``: a
+    hand that then slides sideways, out from behind a jamb, must not drag the item along.
+    None if ``PRE_GRASP`` is not enough."""
+    chain = robot.chain
+    item = shape_objects(shape, pose)
+    move = backed_level if level else shifted
+    for k in range(int(round(PRE_GRASP / 0.01)) + 1):
+        hand = move(grasp_world, -0.01 * k) @ tf.invert(chain.after7[GRASP_LINK]) \
+            @ chain.after7[HAND_LINK]
+        touching = False
+        for link_shape in chain.shapes[HAND_LINK]:
+            obj = col.fcl.CollisionObject(link_shape.geometry(), col.fcl.Transform())
+            col.set_pose(obj, hand @ link_shape.local)
+            if any(col.pair_depth(obj, o) is not None for o in item):
+                touching = True
+                break
+        if not touching:
+            return min(0.01 * k + SLIDE_CLEAR, PRE_GRASP)
+    return None
+
+
+def slide_poses(geo: GeometricScene, furniture: str, poses: list[np.ndarray], shift: float,
+                back: float, level: bool) -> list[np.ndarray]:
+    """A put's gripper poses (``place_poses``: staging, pre-place, above, at, backing off,
+    out) for a spot behind a jamb, ``shift`` metres (holder frame y, ``into_span``) from
+    where the item passes the door's opening: in through the opening to above the spot's
+    depth, sideways to above the spot, down, let go, back off ``back`` (``let_go_back``),
+    sideways to the opening, out. A hand only moves a wide item behind a jamb once
+    inside: a microwave's cavity is 0.47 m wide behind a 0.335 m opening."""
+    lateral = geo.frame(furniture)[:3, 1] * shift  # from the spot to where it passes
+
+    def moved(pose: np.ndarray) -> np.ndarray:
+        out = pose.copy()
+        out[:3, 3] = pose[:3, 3] + lateral
+        return out
+
+    stage, pre, above, at, _back, out = poses
+    loose = (backed_level if level else shifted)(at, -back)
+    return [moved(stage), moved(pre), moved(above), above, at, loose, moved(loose),
+            moved(out)]
 
 
 def in_front_of(local: np.ndarray, shape: ItemShape, spans: list[Region],

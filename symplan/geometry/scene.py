@@ -20,6 +20,7 @@ edge. A piece flush against an interior wall loses the few centimetres that are 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -59,10 +60,21 @@ class GeometryError(SymplanError):
 
 @dataclass
 class Leaves:
-    """The PyBullet joints of one piece's door leaves and their current opening angle."""
+    """The PyBullet joints of one piece's door leaves and each leaf's opening angle: a leaf
+    swings open as far as its hinge and the things beside the piece let it, so the two
+    leaves of a double door can stand at different angles."""
 
     joints: list[int]
-    angle: float = 0.0
+    angles: list[float] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.angles:
+            self.angles = [0.0] * len(self.joints)
+
+    @property
+    def angle(self) -> float:
+        """How far the piece is open: its widest leaf's angle."""
+        return max(self.angles)
 
 
 @dataclass
@@ -102,18 +114,21 @@ class GeometricScene:
     # ------------------------------------------------------------------------- doors
     def leaf_pose(self, furniture_id: str, k: int, angle: float | None = None) -> np.ndarray:
         leaf = self.models[furniture_id].leaves[k]
-        a = self.doors[furniture_id].angle if angle is None else angle
+        a = self.doors[furniture_id].angles[k] if angle is None else angle
         return self.frames[furniture_id] @ leaf.hinge_pose(a)
 
-    def set_door(self, furniture_id: str, angle: float) -> None:
-        """Open every leaf of a piece to ``angle`` radians (0 = closed), in PyBullet and FCL."""
+    def set_door(self, furniture_id: str, angle: float | Sequence[float]) -> None:
+        """Open the leaves of a piece to ``angle`` radians (0 = closed; one angle for every
+        leaf, or one per leaf), in PyBullet and FCL."""
         leaves = self.doors[furniture_id]
-        leaves.angle = angle
         model = self.models[furniture_id]
+        angles = [float(angle)] * len(model.leaves) if np.ndim(angle) == 0 \
+            else [float(a) for a in angle]
+        leaves.angles = angles
         for k, (joint, leaf) in enumerate(zip(leaves.joints, model.leaves, strict=True)):
-            self.client.resetJointState(self.bodies[furniture_id], joint, leaf.sign * angle)
+            self.client.resetJointState(self.bodies[furniture_id], joint, leaf.sign * angles[k])
             owner = leaf_owner(furniture_id, k)
-            self.objects.move(owner, self.leaf_pose(furniture_id, k, angle))
+            self.objects.move(owner, self.leaf_pose(furniture_id, k, angles[k]))
             for obj in self.objects.objects(owner):
                 self.manager.update(obj)
 
@@ -646,8 +661,8 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
               rng: np.random.Generator, hint=None, tries: int = 60,
               regions: tuple[Region, ...] | None = None, accept=None,
               yaws: list[float] | None = None, keep_front: float = 0.0,
-              straight_first: bool = False, within_reach: bool = False
-              ) -> np.ndarray | None:
+              straight_first: bool = False, within_reach: bool = False, hug: bool = False,
+              from_back: bool = False) -> np.ndarray | None:
     """A collision-free upright pose for an item of ``shape`` on/in ``holder``.
 
     The symbolic ``hint`` (a world point, from ``slot_position``) picks the region first: the
@@ -662,7 +677,11 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
     spots whose front is at least this far behind the level's front edge come first (a put
     leaves the front of a small cavity free for the next item: two cupcakes go into a
     microwave one behind the other, where beside each other the hand has no room).
-    ``straight_first``: inside, spots at the first of ``yaws`` before the turned ones.
+    ``straight_first`` (a one-level cavity): inside, spots at the first of ``yaws`` before
+    the turned ones. ``from_back`` (with it): the back-most first where the whole level is
+    within reach (a microwave, not an oven), not the front-most. ``hug``:
+    inside, the spots nearest a side wall of the level first, lane or not (an item slid
+    behind a door's jamb, out of the next one's way).
     ``within_reach``: inside, a spot within reach whose lane is not free (it stands in front
     of another item, which a grab then moves aside) comes before a free lane deeper in: for
     a put that found the deep spots out of the arm's reach.
@@ -728,19 +747,30 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
         hinted = bool(spots) and hint_local is not None and idx == 0
         edge = region.center[0] + region.half[0]
         low = frame[2, 3] + region.center[2] < LOW_LEVEL
+        # A one-level cavity whose back is within reach fills from the back: an item just
+        # behind ``keep_front`` leaves the space behind it unused, and the next ones no way
+        # past it (the third cupcake found no spot).
+        back_first = from_back and straight_first and edge - (
+            region.center[0] - region.half[0] + half_footprint(shape, 0.0)[0]) \
+            <= DEEP_REACH[low]
         keyed = []
         for k, sp in enumerate(spots):
             free = _lane_free(sp, shape, region, inside, jambs)
             blocks = not free and _blocks_lanes(sp, shape, inside)
             slack = round(_lane_slack(sp, shape, region, inside, jambs) / 0.02) if free else 0
+            if hug:
+                hy = half_footprint(shape, sp[2])[1]
+                slack = round(min(sp[1] - hy - (region.center[1] - region.half[1]),
+                                  region.center[1] + region.half[1] - sp[1] - hy) / 0.02)
             deep = edge - sp[0] > DEEP_REACH[low]
             in_front = edge - sp[0] - half_footprint(shape, sp[2])[0] < keep_front - 1e-9
             # The first of ``yaws`` (a held item's heading that has the hand come straight
             # in) before the turned ones: turned, the hand comes in aslant and meets a
             # door's jamb, and a spot at the front that passes would win over the back.
             turned = straight_first and bool(yaws) and abs(sp[2] - yaws[0]) > 1e-9
-            keyed.append(((not free, blocks, deep, in_front, turned, slack,
-                           -round(sp[0] / 0.05),
+            depth = round(sp[0] / 0.05) * (1 if back_first else -1)
+            keyed.append(((not free, blocks, deep, in_front, turned,
+                           *((depth, slack) if back_first else (slack, depth)),
                            0 if (hinted and k == 0) else 1), k, sp, (free, deep)))
         cache[idx] = [(sp, kind) for _key, _k, sp, kind in sorted(keyed)]
         return cache[idx]
