@@ -43,6 +43,17 @@ def set_pose(obj: fcl.CollisionObject, pose: np.ndarray) -> None:
     obj.setTransform(fcl.Transform(pose[:3, :3], pose[:3, 3]))
 
 
+def part_objects(parts: Iterable[Part], pose: np.ndarray) -> list[fcl.CollisionObject]:
+    """Fresh FCL objects of ``parts`` (an item's, a door leaf's) with their frame at ``pose``,
+    registered in no manager: for a check of where something would be."""
+    out = []
+    for part in parts:
+        obj = fcl.CollisionObject(geometry(part), fcl.Transform())
+        set_pose(obj, pose @ part.matrix)
+        out.append(obj)
+    return out
+
+
 class NamedObjects:
     """FCL objects that belong to named owners, each with its pose in the owner's frame."""
 

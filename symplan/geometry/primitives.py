@@ -294,13 +294,7 @@ def leaf_sweep(geo: GeometricScene, furniture: str, margin: float = 0.03) -> np.
 def leaf_objects(geo: GeometricScene, furniture: str, k: int, leaf: Leaf, angle: float
                  ) -> list:
     """Fresh FCL objects of leaf ``k`` of ``furniture`` opened by ``angle``."""
-    pose = geo.leaf_pose(furniture, k, angle)
-    objs = []
-    for part in leaf.parts:
-        obj = col.fcl.CollisionObject(col.geometry(part), col.fcl.Transform())
-        col.set_pose(obj, pose @ part.matrix)
-        objs.append(obj)
-    return objs
+    return col.part_objects(leaf.parts, geo.leaf_pose(furniture, k, angle))
 
 
 def door_stances(geo: GeometricScene, robot: MobileManipulator, furniture: str,

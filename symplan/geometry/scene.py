@@ -1008,12 +1008,7 @@ def _stack_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShap
 
 def shape_objects(shape: ItemShape, pose: np.ndarray) -> list:
     """Fresh FCL objects of an item shape at ``pose`` (registered nowhere)."""
-    out = []
-    for part in shape.parts:
-        obj = col.fcl.CollisionObject(col.geometry(part), col.fcl.Transform())
-        col.set_pose(obj, pose @ part.matrix)
-        out.append(obj)
-    return out
+    return col.part_objects(shape.parts, pose)
 
 
 def half_footprint(shape: ItemShape, yaw: float) -> tuple[float, float]:

@@ -8,15 +8,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
+from first_spot import empty_open_microwave, first_spot
 
-from symplan.geometry import primitives
 from symplan.geometry import transforms as tf
 from symplan.geometry.executor import GroundedExecutor
 from symplan.geometry.motion import BaseChecker
 from symplan.geometry.primitives import (
     PUT_BACK,
-    approach_poses,
     carry_config,
     opening,
     reach_stances,
@@ -36,38 +34,19 @@ from symplan.world import TaskSampler
 from symplan.world.expert import oracle_plan
 
 
-class _Chosen(Exception):
-    """Stops a put once its spots are chosen (raised where its stances are looked for)."""
-
-
 def test_a_cake_put_into_an_empty_microwave_stands_in_a_lane_behind_its_opening(
         world1, monkeypatch):
     state = world1.initial_state(seed=2)
     cake = next(i for i, c in state.items if c == "poundcake")
     with GroundedExecutor(world1, state, seed=0) as ex:
-        geo, robot = ex.geo, ex.robot
-        for item in list(geo.in_world):  # an empty microwave
-            if geo.support_of(item) == ("microwave_1", "inside"):
-                geo.lift_item(item)
+        geo = ex.geo
+        empty_open_microwave(ex)
         model = geo.models["microwave_1"]
-        geo.set_door("microwave_1", model.leaves[0].open_angle)
         shape = geo.shapes[cake]
         grasp = next(g for g in shape.grasps if -0.8 < g.approach[2] < -0.3)  # pitched
-        geo.lift_item(cake)
-        robot.attach("right", cake, shape, grasp)
-        robot.set_arm("right", carry_config(geo, robot, "right", grasp, cake, ex.rng))
-        robot.set_base(*approach_poses(geo, robot, "microwave_1", ex.rng, count=1)[0])
-        chosen = []
-
-        def stop(geo_, robot_, furniture, point, *args, **kwargs):
-            chosen.append(np.asarray(point, float).copy())
-            raise _Chosen
-
-        monkeypatch.setattr(primitives, "reach_stances", stop)
-        with pytest.raises(_Chosen):
-            ex.manipulator.place(cake, "microwave_1", "inside", "right")
+        point = first_spot(ex, cake, grasp, monkeypatch)
         (region,) = model.regions_for("inside")
-        local = tf.invert(geo.frame("microwave_1")) @ np.array([*chosen[0], 1.0])
+        local = tf.invert(geo.frame("microwave_1")) @ np.array([*point, 1.0])
         door = opening(model, region)
         assert abs(local[1] - door.center[1]) <= door.half[1] - min(shape.size[:2]) / 2 + 1e-9
         # The best spot has a hand's lane to the front (a cake 0.22 m long, held pitched,

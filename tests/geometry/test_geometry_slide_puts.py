@@ -11,16 +11,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
+from first_spot import empty_open_microwave, first_spot
 
-from symplan.geometry import primitives
 from symplan.geometry import transforms as tf
 from symplan.geometry.executor import GroundedExecutor
 from symplan.geometry.furniture import DOOR, door_span
 from symplan.geometry.primitives import (
     PUT_BACK,
-    approach_poses,
-    carry_config,
     into_span,
     place_poses,
     slide_poses,
@@ -76,39 +73,20 @@ def test_slide_poses_pass_the_opening_then_move_sideways(world1):
         assert np.allclose(moves[4][:3, 3], plain[3][:3, 3])
 
 
-class _Chosen(Exception):
-    """Stops a put once its spots are chosen (raised where its stances are looked for)."""
-
-
 def test_a_chicken_put_into_an_empty_microwave_goes_behind_the_leaf_jamb(world1, monkeypatch):
     """The first chicken is slid behind the jamb, as far to the side as the hand lets it:
     in the middle of the opening it left the next one no way in beside it."""
     state = world1.initial_state(seed=2)
     with GroundedExecutor(world1, state, seed=0) as ex:
-        geo, robot = ex.geo, ex.robot
-        for item in list(geo.in_world):  # an empty microwave
-            if geo.support_of(item) == ("microwave_1", "inside"):
-                geo.lift_item(item)
+        geo = ex.geo
+        empty_open_microwave(ex)
         model = geo.models["microwave_1"]
-        geo.set_door("microwave_1", model.leaves[0].open_angle)
         chicken = next(i for i, c in state.items if c == "chicken")
         shape = geo.shapes[chicken]
         grasp = next(g for g in shape.grasps if g.label == "edge0+")  # short end, level
-        geo.lift_item(chicken)
-        robot.attach("right", chicken, shape, grasp)
-        robot.set_arm("right", carry_config(geo, robot, "right", grasp, chicken, ex.rng))
-        robot.set_base(*approach_poses(geo, robot, "microwave_1", ex.rng, count=1)[0])
-        chosen = []
-
-        def stop(geo_, robot_, furniture, point, *args, **kwargs):
-            chosen.append(np.asarray(point, float).copy())
-            raise _Chosen
-
-        monkeypatch.setattr(primitives, "reach_stances", stop)
-        with pytest.raises(_Chosen):
-            ex.manipulator.place(chicken, "microwave_1", "inside", "right")
+        point = first_spot(ex, chicken, grasp, monkeypatch)
         inv = tf.invert(geo.frame("microwave_1"))
-        local = inv @ tf.make(tf.rot_z(0.0), chosen[0])
+        local = inv @ tf.make(tf.rot_z(0.0), point)
         door = door_span(model)
         hy = half_footprint(shape, 0.0)[1]
         (region,) = model.regions_for("inside")
