@@ -51,6 +51,7 @@ from symplan.geometry.scene import (
     half_footprint,
     leaf_jambs,
     leaf_owner,
+    per_leaf,
     shape_objects,
 )
 from symplan.geometry.shapes import Grasp, ItemShape, grasp_frame
@@ -708,6 +709,11 @@ def hand_clear(geo: GeometricScene, robot: MobileManipulator, grasp_world: np.nd
     """Whether the open hand with its gripper at ``grasp_world`` touches nothing in the
     scene (``ignore`` excepted): a test without inverse kinematics that sorts out spots and
     grasps no arm configuration can use."""
+    return not geo.collides(open_hand_objects(robot, grasp_world), ignore)
+
+
+def open_hand_objects(robot: MobileManipulator, grasp_world: np.ndarray) -> list:
+    """Fresh FCL objects of the open hand with its gripper at ``grasp_world``."""
     chain = robot.chain
     hand = grasp_world @ tf.invert(chain.after7[GRASP_LINK]) @ chain.after7[HAND_LINK]
     objs = []
@@ -715,7 +721,7 @@ def hand_clear(geo: GeometricScene, robot: MobileManipulator, grasp_world: np.nd
         obj = col.fcl.CollisionObject(shape.geometry(), col.fcl.Transform())
         col.set_pose(obj, hand @ shape.local)
         objs.append(obj)
-    return not geo.collides(objs, ignore)
+    return objs
 
 
 def sweep_clear(geo: GeometricScene, robot: MobileManipulator, poses: list[np.ndarray],
@@ -1485,8 +1491,8 @@ class Manipulator:
         door = door_span(geo.models[furniture]) if one_level and side_grasp else None
         slides: dict[bytes, tuple[float, float]] = {}  # a spot -> (lateral shift, let-go back)
         in_pocket = [False]  # whether the current search wants spots behind a jamb
-        if door is not None and wide_for(shape, self._place_yaws(a_item, side_grasp, turn)[0],
-                                         door):
+        yaws = self._place_yaws(a_item, side_grasp, turn)
+        if door is not None and wide_for(shape, yaws[0], door):
             # An item wider than half the opening (a chicken) goes behind a jamb first, as
             # far to the side as the hand lets it: in the middle it would leave the next one
             # of its size no way in beside it.
@@ -1564,7 +1570,7 @@ class Manipulator:
                              if (behind_opening[0] or in_pocket[0]) and one_level else tries,
                              straight_first=one_level, hug=in_pocket[0],
                              from_back=k_search != pocket_searches + 1,
-                             accept=accept, yaws=self._place_yaws(a_item, side_grasp, turn),
+                             accept=accept, yaws=yaws,
                              regions=search, keep_front=PUT_BACK if reach == "inside" else 0.0,
                              within_reach=within_reach)
             if spot is not None and in_pocket[0]:
@@ -1925,7 +1931,7 @@ class Manipulator:
         geo = self.geo
         leaves = geo.models[furniture].leaves
         begin = list(geo.doors[furniture].angles) if start is None else list(start)
-        end = [float(target)] * len(leaves) if np.ndim(target) == 0 else list(target)
+        end = per_leaf(target, len(leaves))
         n = max(1, math.ceil(max(abs(e - b) for b, e in zip(begin, end, strict=True))
                              / SWING_STEP))
         robot_manager, scene_manager = self._swing_managers(furniture)
@@ -2360,20 +2366,11 @@ def let_go_back(robot: MobileManipulator, shape: ItemShape, pose: np.ndarray,
     from an item let go at ``pose`` until it touches it nowhere, plus ``SLIDE_CLEAR``: a
     hand that then slides sideways, out from behind a jamb, must not drag the item along.
     None if ``PRE_GRASP`` is not enough."""
-    chain = robot.chain
     item = shape_objects(shape, pose)
     move = backed_level if level else shifted
     for k in range(int(round(PRE_GRASP / 0.01)) + 1):
-        hand = move(grasp_world, -0.01 * k) @ tf.invert(chain.after7[GRASP_LINK]) \
-            @ chain.after7[HAND_LINK]
-        touching = False
-        for link_shape in chain.shapes[HAND_LINK]:
-            obj = col.fcl.CollisionObject(link_shape.geometry(), col.fcl.Transform())
-            col.set_pose(obj, hand @ link_shape.local)
-            if any(col.pair_depth(obj, o) is not None for o in item):
-                touching = True
-                break
-        if not touching:
+        hand = open_hand_objects(robot, move(grasp_world, -0.01 * k))
+        if not any(col.pair_depth(h, o) is not None for h in hand for o in item):
             return min(0.01 * k + SLIDE_CLEAR, PRE_GRASP)
     return None
 

@@ -77,6 +77,11 @@ class Leaves:
         return max(self.angles)
 
 
+def per_leaf(angle: float | Sequence[float], count: int) -> list[float]:
+    """Leaf angles from one angle for all ``count`` leaves, or from one per leaf."""
+    return [float(angle)] * count if np.ndim(angle) == 0 else [float(a) for a in angle]
+
+
 @dataclass
 class GeometricScene:
     scene: Scene
@@ -122,8 +127,7 @@ class GeometricScene:
         leaf, or one per leaf), in PyBullet and FCL."""
         leaves = self.doors[furniture_id]
         model = self.models[furniture_id]
-        angles = [float(angle)] * len(model.leaves) if np.ndim(angle) == 0 \
-            else [float(a) for a in angle]
+        angles = per_leaf(angle, len(model.leaves))
         leaves.angles = angles
         for k, (joint, leaf) in enumerate(zip(leaves.joints, model.leaves, strict=True)):
             self.client.resetJointState(self.bodies[furniture_id], joint, leaf.sign * angles[k])
