@@ -28,6 +28,7 @@ from symplan.geometry.motion import (
     MotionFailure,
     MotionPath,
     MotionPlanner,
+    hull_geometry,
     room_at,
 )
 from symplan.geometry.robot import (
@@ -47,6 +48,7 @@ from symplan.geometry.robot import (
 from symplan.geometry.scene import (
     PASS_OVER,
     GeometricScene,
+    find_edge_spot,
     find_spot,
     half_footprint,
     leaf_jambs,
@@ -54,7 +56,7 @@ from symplan.geometry.scene import (
     per_leaf,
     shape_objects,
 )
-from symplan.geometry.shapes import Grasp, ItemShape, grasp_frame
+from symplan.geometry.shapes import STANDS_ON_EDGE, Grasp, ItemShape, grasp_frame
 
 PRE_GRASP = 0.10  # metres the gripper stops short of a grasp along its approach
 STAGE = 0.30  # metres back along the approach at most: outside the holder, where planning aims
@@ -458,18 +460,24 @@ def _out_front(geo: GeometricScene, furniture: str, pose: np.ndarray, extra: flo
 
 SIDEWAYS = 0.3  # |cosine| between a level approach and the front below which it is sideways
 SIDE_CLEAR = 0.05  # metres a sideways hand stays further out at staging (its palm lies along x)
+# World z of a sideways approach pitched down at most (sin 44 degrees: the side grasps'
+# 40-degree pitch): its wrist stands above the item, clear of a flat item beside it (a
+# cupcake with a pancake between it and the hand), where a level hand's palm meets that.
+SIDE_PITCHED_Z = -0.7
 
 
 def sideways(geo: GeometricScene, furniture: str | None, grasp_world: np.ndarray,
-             relation: str | None) -> bool:
-    """Whether a grasp inside a shelf comes in level and across the front, toward a side
-    wall: the hand enters from the front beside the item, its palm front to back, and then
-    moves sideways onto it. By a side wall (a glass in a corner behind a door's stile) it
-    is the only grasp whose open hand fits: from the front the palm is 21 cm across."""
+             relation: str | None, pitched: bool = True) -> bool:
+    """Whether a grasp inside a shelf comes in across the front, toward a side wall, level
+    or (``pitched``) pitched down: the hand enters from the front beside the item, its palm
+    front to back, and then moves sideways onto it. By a side wall (a glass in a corner
+    behind a door's stile) it is the only grasp whose open hand fits: from the front the
+    palm is 21 cm across."""
     if relation != "inside" or furniture is None:
         return False
     a = grasp_world[:3, 2]
-    return abs(float(a[2])) < 0.3 and \
+    low = SIDE_PITCHED_Z if pitched else -0.3
+    return low < float(a[2]) < 0.3 and \
         abs(float(np.dot(a[:2], geo.front(furniture)[:2]))) < SIDEWAYS
 
 
@@ -513,6 +521,28 @@ def place_poses(geo: GeometricScene, furniture: str, world: np.ndarray, relation
     back = backed_level if level else shifted
     return [back(above, -stage), back(above, -PRE_GRASP), above, world,
             back(world, -PRE_GRASP), back(world, -stage)]
+
+
+# Metres a hand may come into a shelf beside its grasp's straight way in, then move sideways
+# onto it: a door's stile (5.5 cm) or an open leaf stands in front of a corner, and a hand
+# whose palm (21 cm along the fingers' closing axis) fits over the item behind it does not
+# fit past it straight in.
+JOGS = (0.05, 0.1)
+BESIDE_TRIED = 8  # grasps IK is tried for among those of ``_grab_beside``
+
+
+def jogged(poses: list[np.ndarray], offset: np.ndarray) -> list[np.ndarray]:
+    """A grab's poses (``grab_poses``: staging, pre-grasp, grasp, lifted, backing out, out)
+    with the way in and out moved by ``offset`` (world, horizontal): staging and pre-grasp
+    beside the straight way, then sideways onto the pre-grasp; lifted and backed out, then
+    sideways back and out. The grasp is the fourth pose."""
+    def moved(pose: np.ndarray) -> np.ndarray:
+        out = pose.copy()
+        out[:3, 3] = pose[:3, 3] + offset
+        return out
+
+    stage, pre, at, lifted, back, out = poses
+    return [moved(stage), moved(pre), pre, at, lifted, back, moved(back), moved(out)]
 
 
 def level_moves(shape: ItemShape, grasp_world: np.ndarray, relation: str) -> bool:
@@ -593,16 +623,17 @@ def lift_motion(geo: GeometricScene, robot: MobileManipulator, lift: float, step
 # ------------------------------------------------------------------------------ grasps
 
 def world_grasps(geo: GeometricScene, item: str, furniture: str | None,
-                 relation: str | None, side_too: bool = False
-                 ) -> list[tuple[Grasp, np.ndarray]]:
-    """The item's grasps in the world, those whose approach a robot at the front can use;
-    ``side_too``: inside a shelf also the ``sideways`` ones, last."""
+                 relation: str | None, side_too: bool = False, pitched_side: bool = False,
+                 extra: tuple[Grasp, ...] = ()) -> list[tuple[Grasp, np.ndarray]]:
+    """The item's grasps (and ``extra`` ones) in the world, those whose approach a robot at
+    the front can use; ``side_too``: inside a shelf also the level ``sideways`` ones, last
+    (``pitched_side``: the pitched ones too)."""
     pose = geo.item_poses[item]
     front = np.zeros(3)
     if furniture is not None:
         front[:2] = geo.front(furniture)
     out = []
-    for g in geo.shapes[item].grasps:
+    for g in (*geo.shapes[item].grasps, *extra):
         world = pose @ g.item_T_grasp
         a = world[:3, 2]
         into = float(np.dot(a, -front))
@@ -610,7 +641,7 @@ def world_grasps(geo: GeometricScene, item: str, furniture: str | None,
             # Straight in from the front (level or pitched down), or from above where the
             # shelf leaves room for the hand over the item (the checker decides).
             ok = (into > 0.6 and -0.8 < a[2] < 0.3) or a[2] < -0.85 \
-                or (side_too and sideways(geo, furniture, world, relation))
+                or (side_too and sideways(geo, furniture, world, relation, pitched_side))
         else:
             ok = a[2] < -0.85 or (into > 0.6 and -0.8 < a[2] < 0.3)
         if ok:
@@ -634,6 +665,27 @@ def world_grasps(geo: GeometricScene, item: str, furniture: str | None,
 
     out.sort(key=rank)
     return out
+
+
+# Radians a grasp from above is tilted about its closing axis (the wrist toward one end of
+# the item): a fork flat on a 0.3 m cabinet level taken straight from above has the forearm
+# in the shelf over it; tilted 20-40 degrees the wrist is lower and out toward the front, and
+# the fingers (by the hand's exact hull) still clear the level's floor.
+TILTS = (math.radians(30), math.radians(20), math.radians(40))
+
+
+def tilted_grasps(shape: ItemShape) -> tuple[Grasp, ...]:
+    """The item's grasps from straight above tilted by ``TILTS`` either way about their
+    closing axis: the fingers close on the same two points."""
+    out = []
+    for g in shape.grasps:
+        if float(g.approach[2]) > -0.99:
+            continue
+        for tilt in TILTS:
+            for sign in (1.0, -1.0):
+                out.append(Grasp(g.item_T_grasp @ tf.make(tf.rot_y(sign * tilt), (0, 0, 0)),
+                                 g.width, f"{g.label}t{round(math.degrees(sign * tilt))}"))
+    return tuple(out)
 
 
 def shifted(pose: np.ndarray, along_approach: float = 0.0, up: float = 0.0) -> np.ndarray:
@@ -705,11 +757,22 @@ def _follow(arm, start: np.ndarray, goal: np.ndarray, q: np.ndarray,
 
 
 def hand_clear(geo: GeometricScene, robot: MobileManipulator, grasp_world: np.ndarray,
-               ignore: frozenset[str] = frozenset()) -> bool:
+               ignore: frozenset[str] = frozenset(), exact: bool = False) -> bool:
     """Whether the open hand with its gripper at ``grasp_world`` touches nothing in the
     scene (``ignore`` excepted): a test without inverse kinematics that sorts out spots and
-    grasps no arm configuration can use."""
-    return not geo.collides(open_hand_objects(robot, grasp_world), ignore)
+    grasps no arm configuration can use. By the hand's two boxes, or (``exact``) where
+    those touch something, by its exact hull, as the arm's checks decide: the finger box
+    reaches a centimetre below fingertips that close on a fork's handle tilted from above,
+    the hull does not."""
+    if not geo.collides(open_hand_objects(robot, grasp_world), ignore):
+        return True
+    if not exact:
+        return False
+    chain = robot.chain
+    hull = col.fcl.CollisionObject(hull_geometry(chain, HAND_LINK), col.fcl.Transform())
+    col.set_pose(hull, grasp_world @ tf.invert(chain.after7[GRASP_LINK])
+                 @ chain.after7[HAND_LINK])
+    return not geo.collides([hull], ignore)
 
 
 def open_hand_objects(robot: MobileManipulator, grasp_world: np.ndarray) -> list:
@@ -726,17 +789,18 @@ def open_hand_objects(robot: MobileManipulator, grasp_world: np.ndarray) -> list
 
 def sweep_clear(geo: GeometricScene, robot: MobileManipulator, poses: list[np.ndarray],
                 shape: ItemShape | None = None, grasp: Grasp | None = None,
-                ignore: frozenset[str] = frozenset(), step: float = 0.04) -> bool:
+                ignore: frozenset[str] = frozenset(), step: float = 0.04,
+                exact: bool = False) -> bool:
     """Whether the open hand, and the item of ``shape`` held with ``grasp`` if given, touch
     nothing along the straight lines through gripper ``poses`` (every ``step`` metres):
-    ``hand_clear`` along the way in, no IK needed, so that spots and grasps whose way is
-    blocked by a neighbour do not take the IK budget."""
+    ``hand_clear`` (``exact`` as there) along the way in, no IK needed, so that spots and
+    grasps whose way is blocked by a neighbour do not take the IK budget."""
     for a, b in zip(poses, poses[1:], strict=False):
         n = max(1, int(math.ceil(float(np.linalg.norm(b[:3, 3] - a[:3, 3])) / step)))
         for j in range(n + 1):
             pose = b.copy()
             pose[:3, 3] = a[:3, 3] + (b[:3, 3] - a[:3, 3]) * (j / n)
-            if not hand_clear(geo, robot, pose, ignore):
+            if not hand_clear(geo, robot, pose, ignore, exact):
                 return False
             if shape is not None and grasp is not None and geo.collides(
                     shape_objects(shape, pose @ tf.invert(grasp.item_T_grasp)), ignore):
@@ -751,6 +815,40 @@ def straight(planner: MotionPlanner, checker: ArmChecker, a: np.ndarray, b: np.n
         bad = next(q for q in line if not checker.valid(q))
         raise PrimitiveFailure("blocked", f"{what} collides with {checker.explain(bad)}")
     return MotionPath(np.vstack([a, line]), 0.0, 0, "straight")
+
+
+FOLLOW_END = 0.2  # radians (any joint) the followed line's last solution may miss the goal's
+
+
+def followed_line(arm, start: np.ndarray, goal: np.ndarray, qa: np.ndarray, qb: np.ndarray,
+                  rng: np.random.Generator) -> list[np.ndarray] | None:
+    """Configurations along the hand's straight line from ``start`` (at ``qa``) to ``goal``
+    (at ``qb``), ``CHAIN_STEP`` apart, each solved from the last and ending at ``qb``: the
+    joint-space line between the ends of a long move (a hand carried 0.4 m into a shelf and
+    sideways) bows away from the hand's line, into the carcass, where the followed one keeps
+    to it. None when a step has no solution, jumps, or ends on another branch than ``qb``."""
+    n = int(math.ceil(float(np.linalg.norm(goal[:3, 3] - start[:3, 3])) / CHAIN_STEP))
+    out, q = [qa], qa
+    for j in range(1, n):
+        pose = goal.copy()
+        pose[:3, 3] = start[:3, 3] + (goal[:3, 3] - start[:3, 3]) * (j / n)
+        nxt = arm.ik(pose, rng, restarts=3, seed_q=q)
+        if nxt is None or float(np.max(np.abs(nxt - q))) > 1.0:
+            return None
+        out.append(nxt)
+        q = nxt
+    if float(np.max(np.abs(qb - q))) > max(FOLLOW_END, float(np.max(np.abs(qb - qa))) / n * 2):
+        return None
+    return [*out, qb]
+
+
+def straight_through(planner: MotionPlanner, checker: ArmChecker, configs: list[np.ndarray],
+                     what: str) -> MotionPath:
+    """``straight`` through consecutive configurations."""
+    rows = [configs[0]]
+    for a, b in zip(configs, configs[1:], strict=False):
+        rows.append(straight(planner, checker, a, b, what).waypoints[1:])
+    return MotionPath(np.vstack(rows), 0.0, 0, "straight")
 
 
 # ------------------------------------------------------------------- carry configuration
@@ -1116,24 +1214,52 @@ class Manipulator:
         where the plan puts the item next, so that the grasp suits it (see ``for_next``;
         ``suited_only``: only grasps that suit it). When that fails inside a shelf and an
         item in front is in the way, that item is first moved aside, to another spot
-        inside the same piece, within the one action (``_grab_past``)."""
+        inside the same piece, within the one action (``_grab_past``). Before that, on an
+        action's retry (the base checked exactly, ``MotionConfig.exact_base``), the grasps
+        that come in beside their straight way or pitched sideways are tried
+        (``_grab_beside``): on a first try they would take the place of grasps that the
+        retry finds (a grab that succeeded on its retry then took another grasp, and the
+        plan failed at the next grab, benchmark task 0)."""
         try:
             return self._grab(item, furniture, side, then, suited_only)
         except PrimitiveFailure as err:
-            blockers = in_the_way(self.geo, item, furniture) \
-                if err.kind in ("grasp", "unreachable") else []
-            # (no use where the open hand fits at no grasp at all, the blockers gone: a
-            # pancake flat on a shelf; a fork beside a cereal box fits once the box is moved)
-            if not blockers or not any(
-                    hand_clear(self.geo, self.robot, world, frozenset({item, *blockers}))
-                    for _g, world in world_grasps(self.geo, item, furniture, "inside",
-                                                  side_too=True)):
-                raise
+            first = err
+        details = list(first.details)
+        if first.kind in ("grasp", "unreachable") and self.planner.config.exact_base:
             try:
-                return self._grab_past(item, furniture, side, then, suited_only, blockers)
+                return self._grab_beside(item, furniture, side, then, suited_only)
             except PrimitiveFailure as again:
-                raise PrimitiveFailure(err.kind, err.reason,
-                                       [*err.details, *again.details]) from None
+                details += again.details
+        blockers = in_the_way(self.geo, item, furniture) \
+            if first.kind in ("grasp", "unreachable") else []
+        # (no use where the open hand fits at no grasp at all, the blockers gone: a
+        # pancake flat on a shelf; a fork beside a cereal box fits once the box is moved)
+        if not blockers or not any(
+                hand_clear(self.geo, self.robot, world, frozenset({item, *blockers}))
+                for _g, world in world_grasps(self.geo, item, furniture, "inside",
+                                              side_too=True)):
+            raise PrimitiveFailure(first.kind, first.reason, details)
+        try:
+            return self._grab_past(item, furniture, side, then, suited_only, blockers)
+        except PrimitiveFailure as again:
+            raise PrimitiveFailure(first.kind, first.reason,
+                                   [*details, *again.details]) from None
+
+    def _grab_beside(self, item: str, furniture: str, side: str,
+                     then: tuple[str, str] | None, suited_only: bool) -> Motion:
+        """The grab by the grasps the straight search leaves out (``_grab(beside=True)``):
+        pitched sideways (over a flat item beside: a cupcake in a fridge's corner with a
+        pancake beside it, benchmark task 14), from above tilted (a fork flat on a 0.3 m
+        cabinet level, task 10), or coming in beside their straight way (a hand past a
+        door's stile in front of a corner, ``jogged``); tried only after the others failed.
+        A failure leaves the generator as it was: what is drawn next (the blockers' move,
+        the next action) stays as it was without these grasps."""
+        drawn = self.rng.bit_generator.state
+        try:
+            return self._grab(item, furniture, side, then, suited_only, beside=True)
+        except PrimitiveFailure:
+            self.rng.bit_generator.state = drawn
+            raise
 
     def _grab_past(self, item: str, furniture: str, side: str,
                    then: tuple[str, str] | None, suited_only: bool, blockers: list[str]
@@ -1173,7 +1299,14 @@ class Manipulator:
         raise PrimitiveFailure("blocked", _summarize(reasons), reasons)
 
     def _grab(self, item: str, furniture: str, side: str,
-              then: tuple[str, str] | None = None, suited_only: bool = False) -> Motion:
+              then: tuple[str, str] | None = None, suited_only: bool = False,
+              beside: bool = False) -> Motion:
+        """The grab, by the grasps that come straight in and out, and the level sideways
+        ones, judged by the hand's boxes; ``beside``: by the others only, judged by its
+        exact hull where the boxes touch: the pitched sideways grasps, those from above
+        tilted (``tilted_grasps``), and those that come in beside their straight way
+        (``jogged``), with moves that follow the hand's line where the joint-space line
+        collides (``_line``)."""
         geo = self.geo
         relation = "inside" if geo.support_of(item) and geo.support_of(item)[1] == "inside" \
             else "on"
@@ -1182,31 +1315,75 @@ class Manipulator:
         # use: leaving them out here lets the IK budget go to those that can work.
         shape = geo.shapes[item]
         mine = frozenset({item})
-        lifts: dict[int, float] = {}  # id of a grasp's world pose -> how high it lifts
+        # id of a grasp's world pose -> how high it lifts, and the sideways offset of its way
+        # in and out (None: straight)
+        routes: dict[int, tuple[float, np.ndarray | None]] = {}
+        lateral = geo.frame(furniture)[:3, 1] if relation == "inside" else None
 
-        def clear(world: np.ndarray) -> bool:
-            # The open hand on its way in, and the item in it on its way out, touch nothing;
-            # a wine glass pulled out over the plate in front of it is lifted over it first.
-            if not hand_clear(geo, self.robot, world, mine):
-                return False
+        def lifted_clear(world: np.ndarray, offset: np.ndarray | None, exact: bool
+                         ) -> float | None:
+            # The item in the hand on its way out touches nothing; a wine glass pulled out
+            # over the plate in front of it is lifted over it first.
             level = level_moves(shape, world, relation)
             over = over_top(geo.item_poses[item], shape, world)
-            poses = grab_poses(geo, furniture, world, relation, 0.0, level, over)
-            if not sweep_clear(geo, self.robot, poses[:3], ignore=mine):
-                return False
             held = Grasp(tf.invert(geo.item_poses[item]) @ world, 0.0, "")
             for lift in (LIFT_ITEM, *LIFT_OVER, LIFT_SLIDE) if relation == "inside" \
                     else (0.05,):
                 poses = grab_poses(geo, furniture, world, relation, lift, level, over)
+                poses = poses[3:] if offset is None else jogged(poses, offset)[4:]
                 # (from the lifted pose: settled by physics, the item may touch its support)
-                if sweep_clear(geo, self.robot, poses[3:], shape, held, ignore=mine):
-                    lifts[id(world)] = lift
-                    return True
+                if sweep_clear(geo, self.robot, poses, shape, held, ignore=mine, exact=exact):
+                    return lift
+            return None
+
+        def route(world: np.ndarray, offset: np.ndarray | None, exact: bool) -> float | None:
+            # The open hand on its way in, and the item in it on its way out, touch nothing;
+            # how high the item is lifted, or None.
+            poses = grab_poses(geo, furniture, world, relation, 0.0,
+                               level_moves(shape, world, relation),
+                               over_top(geo.item_poses[item], shape, world))
+            way_in = poses[:3] if offset is None else jogged(poses, offset)[:4]
+            if not sweep_clear(geo, self.robot, way_in, ignore=mine, exact=exact):
+                return None
+            return lifted_clear(world, offset, exact)
+
+        def clear(grasp: Grasp, world: np.ndarray) -> bool:
+            # Straight in and out, by the hand's boxes; ``beside``: the routes those left out,
+            # by the hand's exact hull, straight or beside the straight way and sideways onto
+            # the grasp, past a stile in front of a corner (``jogged``).
+            if not hand_clear(geo, self.robot, world, mine, exact=beside):
+                return False
+            lift = None
+            if not beside or id(grasp) not in before or not (
+                    hand_clear(geo, self.robot, world, mine)
+                    and route(world, None, False) is not None):
+                lift = route(world, None, beside)
+            if lift is not None:
+                routes[id(world)] = (lift, None)
+                return True
+            if not beside or lateral is None or sideways(geo, furniture, world, relation):
+                return False
+            for size in JOGS:
+                for sign in (1.0, -1.0):
+                    lift = route(world, sign * size * lateral, True)
+                    if lift is not None:
+                        routes[id(world)] = (lift, sign * size * lateral)
+                        return True
             return False
 
-        grasps = [gw for gw in world_grasps(geo, item, furniture, relation, side_too=True)
-                  if clear(gw[1])]
-        tried = 8  # grasps IK is tried for
+        # ``beside``: also the pitched sideways grasps and those from above tilted; those
+        # the straight search had (``before``) come in by routes it did not take only.
+        before = {id(g) for g, _w in world_grasps(geo, item, furniture, relation,
+                                                   side_too=True)} if beside else set()
+        extra = tilted_grasps(shape) if beside else ()
+        found = world_grasps(geo, item, furniture, relation, side_too=True,
+                             pitched_side=beside, extra=extra)
+        grasps = [gw for gw in found if clear(*gw)]
+        if beside:  # pitched sideways first, then tilted from above, then those jogged
+            tilted = {id(g) for g in extra}
+            grasps.sort(key=lambda gw: 2 if routes[id(gw[1])][1] is not None
+                        else 1 if id(gw[0]) in tilted else 0)
+        tried = BESIDE_TRIED if beside else 8  # grasps IK is tried for
         if then is not None:
             fit = [gw for gw in grasps if suits(geo, float(gw[1][2, 2]), *then)]
             # Those that suit the next place first, but not only them: a plate's upright
@@ -1229,26 +1406,33 @@ class Manipulator:
             free = ArmChecker(geo, self.robot, side)
             touching = ArmChecker(geo, self.robot, side, ignore=frozenset({item}))
 
-            def valid(k: int, q: np.ndarray) -> bool:
-                # Staging and pre-grasp must be free; from the grasp on the arm may touch the
-                # item. Checking the lifted and backing-out poses here too (the arm only: the
-                # item is not attached yet) lets IK try another elbow posture for a branch
-                # that fits at the grasp but meets the shelf above once lifted.
-                return (free if k < 2 else touching).valid(q)
-
             deeper, kind = None, "grasp"  # a failure past IK says more than one at IK
             seen: list[str] = []
             for grasp, world in grasps[:tried]:
-                poses = grab_poses(geo, furniture, world, relation, lifts[id(world)],
+                lift, offset = routes[id(world)]
+                poses = grab_poses(geo, furniture, world, relation, lift,
                                    level_moves(shape, world, relation),
                                    over_top(geo.item_poses[item], shape, world))
+                at = 2 if offset is None else 3  # the grasp's place among the poses
+                if offset is not None:
+                    poses = jogged(poses, offset)
+
+                def valid(k: int, q: np.ndarray, at: int = at) -> bool:
+                    # The way in must be free; from the grasp on the arm may touch the item.
+                    # Checking the lifted and backing-out poses here too (the arm only: the
+                    # item is not attached yet) lets IK try another elbow posture for a
+                    # branch that fits at the grasp but meets the shelf above once lifted.
+                    return (free if k < at else touching).valid(q)
+
                 qs = ik_chain(self.robot, side, poses, self.rng, valid=valid)
                 if qs is None:
-                    last = f"no inverse kinematics for a {grasp.label} grasp of {item}"
+                    last = f"no inverse kinematics for a {grasp.label} grasp of {item}" + \
+                        ("" if offset is None else " coming in beside it")
                     seen.append(last)
                     continue
                 try:
-                    self._grab_with(motion, item, side, grasp, qs)
+                    self._grab_with(motion, item, side, grasp, qs, at,
+                                    poses if beside else None)
                     return
                 except PrimitiveFailure as err:
                     deeper = deeper or err.reason
@@ -1259,35 +1443,55 @@ class Manipulator:
         return self.at_furniture(furniture, target_z, attempt, _aboves(relation),
                                  stances=stances, side=side)
 
-    def _grab_with(self, motion: Motion, item: str, side: str, grasp: Grasp, qs) -> None:
-        """Plan to a staging pose outside the holder, go straight in, close, lift, come
-        straight out, plan to the carry configuration."""
+    def _line(self, checker: ArmChecker, qs: list[np.ndarray], poses: list[np.ndarray] | None,
+              j: int, side: str, what: str) -> MotionPath:
+        """The straight move from ``qs[j]`` to ``qs[j + 1]``: the joint-space line, else
+        (given the hand's ``poses``) the hand's straight line followed (``followed_line``)."""
+        try:
+            return straight(self.planner, checker, qs[j], qs[j + 1], what)
+        except PrimitiveFailure:
+            if poses is None:
+                raise
+            configs = followed_line(self.robot.arms[side], poses[j], poses[j + 1], qs[j],
+                                    qs[j + 1], self.rng)
+            if configs is None:
+                raise
+            return straight_through(self.planner, checker, configs, what)
+
+    def _grab_with(self, motion: Motion, item: str, side: str, grasp: Grasp, qs,
+                   at: int = 2, poses: list[np.ndarray] | None = None) -> None:
+        """Plan to a staging pose outside the holder (``qs[0]``), go straight in through
+        the configurations up to the grasp (``qs[at]``), close, lift, come straight out
+        through the rest, plan to the carry configuration. ``poses``: the hand's poses at
+        ``qs``, for moves whose joint-space line collides (``_line``)."""
         geo, robot, planner = self.geo, self.robot, self.planner
-        stage, pre, at, lifted, back, out = qs
         mark = len(motion.segments)
         arm = robot.arms[side]
         start_q = arm.q.copy()
         try:
             free = ArmChecker(geo, robot, side)
-            motion.add_path("arm", planner.plan_arm(geo, robot, side, stage, self.rng,
+            motion.add_path("arm", planner.plan_arm(geo, robot, side, qs[0], self.rng,
                                                     checker=free), side)
-            motion.add_path("arm", straight(planner, free, stage, pre, "reaching in"), side)
-            robot.set_arm(side, pre)
+            for j in range(at - 1):
+                motion.add_path("arm", self._line(free, qs, poses, j, side, "reaching in"),
+                                side)
+            robot.set_arm(side, qs[at - 1])
             touching = ArmChecker(geo, robot, side, ignore=frozenset({item}))
-            motion.add_path("arm", straight(planner, touching, pre, at, "closing in"), side)
-            robot.set_arm(side, at)
+            motion.add_path("arm", straight(planner, touching, qs[at - 1], qs[at],
+                                            "closing in"), side)
+            robot.set_arm(side, qs[at])
             motion.segments.append(Segment("attach", side=side, item=item, grasp=grasp))
             saved_pose = geo.item_poses[item]
             robot.attach(side, item, geo.shapes[item], grasp)
             geo.lift_item(item)
             try:
                 holding = ArmChecker(geo, robot, side)
-                motion.add_path("arm", straight(planner, holding, at, lifted, "lifting"), side)
-                motion.add_path("arm", straight(planner, holding, lifted, back, "pulling out"),
-                                side)
-                motion.add_path("arm", straight(planner, holding, back, out, "pulling out"),
-                                side)
-                robot.set_arm(side, out)
+                motion.add_path("arm", straight(planner, holding, qs[at], qs[at + 1],
+                                                "lifting"), side)
+                for j in range(at + 1, len(qs) - 1):
+                    motion.add_path("arm", self._line(holding, qs, poses, j, side,
+                                                      "pulling out"), side)
+                robot.set_arm(side, qs[-1])
                 carry = carry_config(geo, robot, side, grasp, item, self.rng)
                 motion.add_path("arm", planner.plan_arm(geo, robot, side, carry, self.rng),
                                 side)
@@ -1305,7 +1509,60 @@ class Manipulator:
         """Put the held ``item`` down ``relation`` ``furniture``. When that fails and the
         hand holds the item in a way that does not suit the place (``suits``: from above
         into a shelf, level into a basin), the item is set down nearby, taken again with a
-        grasp that suits, and put there: a regrasp, within the one action."""
+        grasp that suits, and put there: a regrasp, within the one action. A plate that
+        finds no way in lying flat is stood on edge (``_stand_and_place``)."""
+        start = Pose.of(self.robot)
+        try:
+            return self._place_flat(item, furniture, relation, side)
+        except PrimitiveFailure as err:
+            shape = self.geo.shapes[item]
+            if err.kind == "state" or shape.cls not in STANDS_ON_EDGE \
+                    or shape.family != "dish" \
+                    or reach_relation(self.geo, furniture, relation) != "inside":
+                raise
+            start.restore(self.robot)
+            try:
+                return self._stand_and_place(item, furniture, relation, side)
+            except PrimitiveFailure as again:
+                raise PrimitiveFailure(err.kind, err.reason,
+                                       [*err.details, *again.details]) from None
+
+    def _stand_and_place(self, item: str, furniture: str, relation: str, side: str
+                         ) -> Motion:
+        """Put a plate into a shelf standing on edge, its well to the front, held by a rim
+        pinch from above at the side of its rim: the hand then comes in level from the
+        front. Flat, a 0.24 m plate takes a level's whole reachable depth (the arm reaches
+        about 0.3 m into it), and a dishwasher's 0.37 m opening has room for one across:
+        on edge it stands 3 cm deep, behind a flat one or another on edge. A plate held
+        otherwise (the pitched pinch it is taken off a shelf with) is set down nearby and
+        taken again by such a pinch first."""
+        geo, robot = self.geo, self.robot
+        held = robot.arms[side].held
+        shape = geo.shapes[item]
+        from_above = tuple(g for g in shape.grasps if g.item_T_grasp[2, 2] < -0.99)
+        if any(g is held.grasp for g in from_above):
+            return self._place(item, furniture, relation, side, on_edge=True)
+        start = Pose.of(robot)
+        reasons: list[str] = []
+        for holder, regions in set_down_places(geo, robot, furniture, most=2):
+            start.restore(robot)
+            try:
+                down = self._place(item, holder, "on", side, regions=regions, light=True)
+            except PrimitiveFailure as err:
+                reasons.append(err.reason)
+                continue
+            try:
+                return self._take_again_and_place(item, furniture, relation, side, holder,
+                                                  down, grasps=from_above, on_edge=True)
+            except PrimitiveFailure as err:
+                reasons.append(err.reason)
+        start.restore(robot)
+        raise PrimitiveFailure("place", f"{item} found no way into {furniture} on edge: "
+                                        f"{_summarize(reasons)}",
+                               [f"on edge: {r}" for r in reasons])
+
+    def _place_flat(self, item: str, furniture: str, relation: str, side: str) -> Motion:
+        """``place`` without standing a plate on edge."""
         try:
             return self._place_within_reach(item, furniture, relation, side)
         except PrimitiveFailure as err:
@@ -1319,7 +1576,9 @@ class Manipulator:
                 except PrimitiveFailure as again:
                     raise PrimitiveFailure(err.kind, err.reason,
                                            [*err.details, *again.details]) from None
-            if err.kind in ("no_space", "state") or held is None or \
+            # (a spot is free for the hand that puts the item there: where the held grasp
+            # does not suit, "no space" is about that hand, and another grasp may find one)
+            if err.kind == "state" or held is None or \
                     suits(self.geo, float(held.grasp.item_T_grasp[2, 2]), furniture, relation):
                 raise
             try:
@@ -1340,11 +1599,26 @@ class Manipulator:
             if err.kind != "unreachable" or \
                     reach_relation(self.geo, furniture, relation) != "inside":
                 raise
+            details = list(err.details)
             try:
                 return self._place(item, furniture, relation, side, within_reach=True)
             except PrimitiveFailure as again:
-                raise PrimitiveFailure(err.kind, err.reason,
-                                       [*err.details, *again.details]) from None
+                details += again.details
+                if again.kind != "unreachable":
+                    raise PrimitiveFailure(err.kind, err.reason, details) from None
+            # One level at a time: the searches above take their three spots from the levels
+            # with free lanes first, and where the arm reaches none of those (a dishwasher's
+            # lowest level, 0.12 m up, for a glass held pitched) the level beside another
+            # item (the upper one, one lane wide) was never tried.
+            levels = by_comfort(self.geo, furniture,
+                                self.geo.models[furniture].regions_for(relation))
+            for region in levels if len(levels) > 1 else ():
+                try:
+                    return self._place(item, furniture, relation, side, within_reach=True,
+                                       level=region.level)
+                except PrimitiveFailure as again:
+                    details += again.details
+            raise PrimitiveFailure(err.kind, err.reason, details) from None
 
     def _regrasp_and_place(self, item: str, furniture: str, relation: str, side: str
                            ) -> Motion:
@@ -1369,11 +1643,13 @@ class Manipulator:
 
     def _take_again_and_place(self, item: str, furniture: str, relation: str, side: str,
                               holder: str, down: Motion,
-                              grasps: tuple[Grasp, ...] | None = None) -> Motion:
+                              grasps: tuple[Grasp, ...] | None = None,
+                              on_edge: bool = False) -> Motion:
         """After ``down`` (a planned set-down of the held ``item`` on ``holder``): the grab
         that takes it again, by a grasp that suits ``furniture`` (among ``grasps`` only, if
         given), and the put there, as one motion. The scene and the hand are left as they
-        were (the motion is applied later)."""
+        were (the motion is applied later). ``on_edge``: the put stands it on edge (the
+        grasps then suit as the item will stand, not as it lies now)."""
         geo, robot = self.geo, self.robot
         held = robot.arms[side].held
         shape = geo.shapes[item]
@@ -1386,13 +1662,14 @@ class Manipulator:
             if grasps is not None:
                 geo.shapes[item] = replace(shape, grasps=grasps)
             try:
-                again = self.grab(item, holder, side, then=(furniture, relation),
-                                  suited_only=True)
+                again = self.grab(item, holder, side,
+                                  then=None if on_edge else (furniture, relation),
+                                  suited_only=not on_edge)
             finally:
                 geo.shapes[item] = shape
             geo.lift_item(item)
             robot.attach(side, item, shape, _grasp_taken(again, item))
-            final = self._place(item, furniture, relation, side)
+            final = self._place(item, furniture, relation, side, on_edge=on_edge)
             return Motion(segments + again.segments + final.segments,
                           down.planning_time + again.planning_time + final.planning_time,
                           down.checks + again.checks + final.checks)
@@ -1448,8 +1725,8 @@ class Manipulator:
     def _place(self, item: str, furniture: str, relation: str, side: str,
                regions: tuple[Region, ...] | None = None, light: bool = False,
                avoid: Callable[[np.ndarray], bool] | None = None, tries: int = 40,
-               turn: float = 0.0, probe: bool = False, within_reach: bool = False
-               ) -> Motion:
+               turn: float = 0.0, probe: bool = False, within_reach: bool = False,
+               on_edge: bool = False, level: int | None = None) -> Motion:
         """``place`` without the regrasp (``regions``: on those support regions instead of
         the piece's own, e.g. the bare top of a cabinet where an item is set down for a
         moment; ``light``: fewer spots, stances and torso heights, for such a set-down,
@@ -1457,7 +1734,8 @@ class Manipulator:
         sampled per region and search; ``turn``: radians the heading turns off a straight
         approach, for a set-down before a regrasp by another side; ``probe``: only whether
         a spot is found, an empty motion, no arm motion planned; ``within_reach``: see
-        ``find_spot``)."""
+        ``find_spot``; ``on_edge``: a dish stands on edge, ``find_edge_spot``; ``level``:
+        on that level of a shelf only)."""
         geo, robot = self.geo, self.robot
         arm = robot.arms[side]
         if arm.held is None or arm.held.item != item:
@@ -1475,6 +1753,8 @@ class Manipulator:
         spans: list[Region] = []
         if regions is None and reach == "inside":
             regions = by_comfort(geo, furniture, geo.models[furniture].regions_for(relation))
+            if level is not None:
+                regions = tuple(r for r in regions if r.level == level)
             # Right behind the door's opening first, then anywhere on the levels. The first
             # searches sample the whole level and keep the spots within the opening: a level
             # narrowed to its opening would have the jambs taken off its lanes a second time
@@ -1484,7 +1764,8 @@ class Manipulator:
         behind_opening = [False]  # whether the current search keeps to the opening
         # A one-level cavity (a microwave): the next item has no other level to go to, and
         # a raised one is reached from further back (see below).
-        one_level = len(spans) == 1
+        one_level = len(spans) == 1 and \
+            len(geo.models[furniture].regions_for(relation)) == 1
         holder_T_world = tf.invert(geo.frame(furniture))
         # Through a door's opening and then sideways behind a jamb (``slide_poses``): only
         # into a one-level cavity, by a hand that comes in from the front.
@@ -1498,6 +1779,11 @@ class Manipulator:
             # of its size no way in beside it.
             searches = [(regions, False)] + searches
             in_pocket[0] = True
+        if on_edge:
+            # (no spot search within the opening: a slide behind a jamb is for an item
+            # carried flat; the level's lanes do not see a dish on edge either)
+            searches = [(regions, False)] * 3
+            in_pocket[0] = False
         pocket_searches = 1 if in_pocket[0] else 0
 
         def accept(pose: np.ndarray) -> bool:
@@ -1564,6 +1850,18 @@ class Manipulator:
         fronted: list[np.ndarray] = []
         for k_search, (search, behind_opening[0]) in enumerate(searches):
             in_pocket[0] = k_search < pocket_searches
+            if on_edge:
+                # (the front-most first: a plate goes on edge where flat it found no way
+                # in, behind the flat ones at the front, and the nearer the arm's reach the
+                # better; then the back-most, where a level is empty behind the opening)
+                spot = find_edge_spot(geo, furniture, shape, self.rng, search,
+                                      tries=tries * OPENING_SAMPLES, accept=accept,
+                                      back_first=k_search == 1, grasp=grasp)
+                if spot is not None:
+                    spots.append(spot)
+                if len(spots) >= 3:
+                    break
+                continue
             # (within the opening, a hand's lane leaves a narrow band: more samples there)
             spot = find_spot(geo, furniture, relation, shape, self.rng,
                              tries=tries * OPENING_SAMPLES
@@ -1572,7 +1870,8 @@ class Manipulator:
                              from_back=k_search != pocket_searches + 1,
                              accept=accept, yaws=yaws,
                              regions=search, keep_front=PUT_BACK if reach == "inside" else 0.0,
-                             within_reach=within_reach)
+                             within_reach=within_reach, round_dish=True,
+                             pack=reach == "on" and relation == "inside")
             if spot is not None and in_pocket[0]:
                 spot = self._snug(furniture, spot, shape, accept)
             if spot is not None:

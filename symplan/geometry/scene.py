@@ -40,7 +40,14 @@ from symplan.geometry.furniture import (
     Region,
     furniture_model,
 )
-from symplan.geometry.shapes import ItemShape, Part, item_shape, visual_arrays
+from symplan.geometry.shapes import (
+    DISH_SEGMENTS,
+    Grasp,
+    ItemShape,
+    Part,
+    item_shape,
+    visual_arrays,
+)
 from symplan.world.placement import slot_position
 from symplan.world.scene import WALL, Furniture, Scene
 from symplan.world.state import WorldState
@@ -178,7 +185,8 @@ class GeometricScene:
         return pose
 
     def item_bottom(self, item: str) -> float:
-        return float(self.item_poses[item][2, 3] - self.shapes[item].half_height)
+        pose = self.item_poses[item]
+        return float(pose[2, 3] - resting_half(self.shapes[item], pose[:3, :3])[2])
 
     # ------------------------------------------------------------------ collision queries
     def item_objects(self, item: str, pose: np.ndarray) -> list:
@@ -666,7 +674,8 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
               regions: tuple[Region, ...] | None = None, accept=None,
               yaws: list[float] | None = None, keep_front: float = 0.0,
               straight_first: bool = False, within_reach: bool = False, hug: bool = False,
-              from_back: bool = False) -> np.ndarray | None:
+              from_back: bool = False, round_dish: bool = False, pack: bool = False
+              ) -> np.ndarray | None:
     """A collision-free upright pose for an item of ``shape`` on/in ``holder``.
 
     The symbolic ``hint`` (a world point, from ``slot_position``) picks the region first: the
@@ -689,6 +698,14 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
     ``within_reach``: inside, a spot within reach whose lane is not free (it stands in front
     of another item, which a grab then moves aside) comes before a free lane deeper in: for
     a put that found the deep spots out of the arm's reach.
+    ``round_dish``: a dish's footprint is its circle at any heading (``spot_half``), not the
+    box around it turned: a put's headings come from its grasp, rarely square, and a 0.24 m
+    plate turned 31 degrees would need 0.33 m.
+    ``pack`` (an open-topped inside, a basin, which a hand reaches from above: no lanes to
+    keep): the spots that leave the most room beside them first (``packing_gap``: in a
+    corner of the walls and the items already there). A plate in the middle of a 0.52 m
+    basin leaves 0.2 m on either side, where a second one does not fit; in a corner, the
+    second goes in beside it.
     """
     model = geo.models[holder]
     frame = geo.frames[holder]
@@ -702,6 +719,9 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
         candidates.sort(key=lambda r: abs(r.center[2] - bottom))
     cache: dict[int, list[tuple[tuple[float, float, float], bool]]] = {}
     square = front_yaws(shape)
+
+    def halves(yaw: float) -> tuple[float, float]:
+        return spot_half(shape, yaw) if round_dish else half_footprint(shape, yaw)
 
     def ordered(idx: int, region: Region
                 ) -> list[tuple[tuple[float, float, float], tuple[bool, bool]]]:
@@ -725,18 +745,27 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
                 yaw = float(rng.choice([0.0, math.pi / 2, math.pi, -math.pi / 2]))
             else:
                 yaw = float(rng.uniform(-math.pi, math.pi))
-            hx, hy = half_footprint(shape, yaw)
+            hx, hy = halves(yaw)
             rx, ry = region.half[0] - hx, region.half[1] - hy
             if rx < 0 or ry < 0:
                 continue
             spots.append((region.center[0] + float(rng.uniform(-rx, rx)),
                           region.center[1] + float(rng.uniform(-ry, ry)), yaw))
+        if pack:
+            others = _level_footprints(geo, holder, region, round_dish=True)
+            # each sampled spot also pushed against what is nearest it, along x then y:
+            # uniform samples seldom fall within a centimetre of a corner
+            spots = [snug_spot(sp, halves(sp[2]), region, others) for sp in spots] + spots
+            spots.sort(key=lambda sp: round(packing_gap(sp, halves(sp[2]), region, others)
+                                            / PACK_STEP))
+            cache[idx] = [(sp, (True, False)) for sp in spots]
+            return cache[idx]
         if relation != "inside":
             # Within an arm's reach of the front edge first (stably: the symbolic slot
             # stays first when it is): a spot at the far side of a 0.9 m table can be
             # neither put down from the front nor taken again.
             edge = region.center[0] + region.half[0]
-            spots.sort(key=lambda sp: edge - (sp[0] + half_footprint(shape, sp[2])[0])
+            spots.sort(key=lambda sp: edge - (sp[0] + halves(sp[2])[0])
                        > ON_REACH)
             cache[idx] = [(sp, (True, False)) for sp in spots]
             return cache[idx]
@@ -755,7 +784,7 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
         # behind ``keep_front`` leaves the space behind it unused, and the next ones no way
         # past it (the third cupcake found no spot).
         back_first = from_back and straight_first and edge - (
-            region.center[0] - region.half[0] + half_footprint(shape, 0.0)[0]) \
+            region.center[0] - region.half[0] + halves(0.0)[0]) \
             <= DEEP_REACH[low]
         keyed = []
         for k, sp in enumerate(spots):
@@ -763,11 +792,11 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             blocks = not free and _blocks_lanes(sp, shape, inside)
             slack = round(_lane_slack(sp, shape, region, inside, jambs) / 0.02) if free else 0
             if hug:
-                hy = half_footprint(shape, sp[2])[1]
+                hy = halves(sp[2])[1]
                 slack = round(min(sp[1] - hy - (region.center[1] - region.half[1]),
                                   region.center[1] + region.half[1] - sp[1] - hy) / 0.02)
             deep = edge - sp[0] > DEEP_REACH[low]
-            in_front = edge - sp[0] - half_footprint(shape, sp[2])[0] < keep_front - 1e-9
+            in_front = edge - sp[0] - halves(sp[2])[0] < keep_front - 1e-9
             # The first of ``yaws`` (a held item's heading that has the hand come straight
             # in) before the turned ones: turned, the hand comes in aslant and meets a
             # door's jamb, and a spot at the front that passes would win over the back.
@@ -783,7 +812,7 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
     # Each pass: the (free lane, deeper than an arm reaches) kinds it takes. A free lane
     # within reach on any level, then a free lane deeper in, then the rest (or, with
     # ``within_reach``, the rest within reach before the free lanes deeper in).
-    if relation != "inside":
+    if relation != "inside" or pack:
         passes: tuple[tuple[tuple[bool, bool], ...], ...] = (((True, False),),)
     elif within_reach:
         passes = (((True, False),), ((False, False),), ((True, True),), ((False, True),))
@@ -796,7 +825,7 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
             for (x, y, yaw), kind in ordered(idx, region):
                 if kind not in kinds:
                     continue
-                hx, hy = half_footprint(shape, yaw)
+                hx, hy = halves(yaw)
                 if abs(x - region.center[0]) > region.half[0] - hx + 1e-9 \
                         or abs(y - region.center[1]) > region.half[1] - hy + 1e-9:
                     continue
@@ -807,6 +836,58 @@ def find_spot(geo: GeometricScene, holder: str, relation: str, shape: ItemShape,
                     continue
                 return pose
     return _stack_spot(geo, holder, relation, shape, accept)
+
+
+PACK_STEP = 0.01  # metres: packing gaps closer than this rank alike
+
+
+PACK_MARGIN = 0.002  # metres a spot pushed against a wall or an item keeps from it
+
+
+def packing_gap(spot: tuple[float, float, float], half: tuple[float, float], region: Region,
+                others: list[Footprint]) -> float:
+    """Metres between an item's footprint at ``spot`` (half sizes ``half``) and what is
+    nearest it front or back, plus the same across: the region's edges and the footprints
+    of ``others`` beside it. Zero in a corner; the smaller, the more room it leaves."""
+    back, ahead, left, right = _pack_gaps(spot, half, region, others)
+    return max(min(back, ahead), 0.0) + max(min(left, right), 0.0)
+
+
+def snug_spot(spot: tuple[float, float, float], half: tuple[float, float], region: Region,
+              others: list[Footprint]) -> tuple[float, float, float]:
+    """``spot`` moved front or back to ``PACK_MARGIN`` from what is nearest it that way,
+    then across the same way (``_pack_gaps``)."""
+    x, y, yaw = spot
+    back, ahead, _left, _right = _pack_gaps(spot, half, region, others)
+    x += -(back - PACK_MARGIN) if back <= ahead else ahead - PACK_MARGIN
+    _back, _ahead, left, right = _pack_gaps((x, y, yaw), half, region, others)
+    y += -(left - PACK_MARGIN) if left <= right else right - PACK_MARGIN
+    return x, y, yaw
+
+
+def _pack_gaps(spot: tuple[float, float, float], half: tuple[float, float], region: Region,
+               others: list[Footprint]) -> tuple[float, float, float, float]:
+    """Metres from an item's footprint at ``spot`` to the nearest region edge or footprint
+    of ``others`` behind it, in front of it, and on either side."""
+    x, y, _yaw = spot
+    hx, hy = half
+    x_lo, x_hi, y_lo, y_hi = x - hx, x + hx, y - hy, y + hy
+    back = x_lo - (region.center[0] - region.half[0])
+    ahead = region.center[0] + region.half[0] - x_hi
+    left = y_lo - (region.center[1] - region.half[1])
+    right = region.center[1] + region.half[1] - y_hi
+    for o in others:
+        if o[2] < y_hi and o[3] > y_lo:  # beside it front or back
+            if o[1] <= x_lo + 1e-9:
+                back = min(back, x_lo - o[1])
+            elif o[0] >= x_hi - 1e-9:
+                ahead = min(ahead, o[0] - x_hi)
+        if o[0] < x_hi and o[1] > x_lo:  # beside it across
+            if o[3] <= y_lo + 1e-9:
+                left = min(left, y_lo - o[3])
+            elif o[2] >= y_hi - 1e-9:
+                right = min(right, o[2] - y_hi)
+    return back, ahead, left, right
 
 
 ON_REACH = 0.4  # metres behind a surface's front edge that a hand still reaches well
@@ -896,24 +977,25 @@ def _lane_slack(spot: tuple[float, float, float], shape: ItemShape, region: Regi
     return best
 
 
-def _level_footprints(geo: GeometricScene, holder: str, region: Region) -> list[Footprint]:
-    """The ``Footprint``s of the items standing on ``region``."""
+def _level_footprints(geo: GeometricScene, holder: str, region: Region,
+                      round_dish: bool = False) -> list[Footprint]:
+    """The ``Footprint``s of the items standing on ``region`` (``round_dish``: a dish's as
+    its circle, ``spot_half``)."""
     inv = tf.invert(geo.frames[holder])
     out = []
     for item, pose in geo.item_poses.items():
         if item not in geo.in_world:
             continue
         local = inv @ pose
-        bottom = local[2, 3] - geo.shapes[item].half_height
+        shape = geo.shapes[item]
+        bottom = local[2, 3] - resting_half(shape, local[:3, :3])[2]
         if abs(bottom - region.center[2]) > 0.05 or \
                 abs(local[0, 3] - region.center[0]) > region.half[0] + 0.05 or \
                 abs(local[1, 3] - region.center[1]) > region.half[1] + 0.05:
             continue
-        yaw = math.atan2(local[1, 0], local[0, 0])
-        shape = geo.shapes[item]
-        hx, hy = half_footprint(shape, yaw)
+        hx, hy, hz = resting_half(shape, local[:3, :3], round_dish)
         out.append((local[0, 3] - hx, local[0, 3] + hx, local[1, 3] - hy, local[1, 3] + hy,
-                    shape.size[2], hand_lanes(shape, float(local[1, 3]), hy)))
+                    2 * hz, hand_lanes(shape, float(local[1, 3]), hy)))
     return out
 
 
@@ -1021,3 +1103,90 @@ def half_footprint(shape: ItemShape, yaw: float) -> tuple[float, float]:
     c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
     sx, sy = shape.size[0], shape.size[1]
     return (c * sx + s * sy) / 2, (s * sx + c * sy) / 2
+
+
+def spot_half(shape: ItemShape, yaw: float) -> tuple[float, float]:
+    """``half_footprint``, but a dish covers only its circle, whatever its heading (the
+    scene's build keeps the box: its spots, at square headings inside, are the same)."""
+    if shape.family == "dish":
+        r = min(shape.size[0], shape.size[1]) / 2
+        return r, r
+    return half_footprint(shape, yaw)
+
+
+# The cosine of the tilt below which an item counts as upright: an item let go settles a few
+# hundredths of a radian off (a put accepts 0.08), a plate on edge is a quarter turn off.
+UPRIGHT = math.cos(0.15)
+
+
+def resting_half(shape: ItemShape, rotation: np.ndarray, round_dish: bool = False
+                 ) -> tuple[float, float, float]:
+    """Half the x, y and z extent, in the frame ``rotation`` is given in, of an item's box
+    turned by ``rotation``: ``half_footprint`` and half the height for an upright item, the
+    turned box for one that is not (a plate standing on edge is 0.24 m tall, 3 cm deep),
+    or for a dish its turned disc (upright too with ``round_dish``, ``spot_half``)."""
+    if rotation[2, 2] > UPRIGHT:
+        yaw = math.atan2(rotation[1, 0], rotation[0, 0])
+        hx, hy = spot_half(shape, yaw) if round_dish else half_footprint(shape, yaw)
+        return hx, hy, shape.half_height
+    if shape.family == "dish":
+        normal = np.abs(rotation[:, 2])  # the disc's axis
+        radius = min(shape.size[0], shape.size[1]) / 2
+        half = radius * np.sqrt(np.clip(1.0 - normal ** 2, 0.0, 1.0)) + shape.half_height * normal
+        return float(half[0]), float(half[1]), float(half[2])
+    half = np.abs(rotation) @ (np.asarray(shape.size, dtype=float) / 2)
+    return float(half[0]), float(half[1]), float(half[2])
+
+
+def edge_rotations() -> list[np.ndarray]:
+    """Orientations, in a holder's frame, of a dish standing on edge with its well to the
+    front (the holder's +x): the rim's ring of ``DISH_SEGMENTS`` flat boxes stands on one of
+    them, as a plate stands in a rack. A rim pinch from above then comes in level from the
+    front, and plates stand one behind the other 3 cm deep, where flat each takes 0.24 m
+    of a level that an arm reaches 0.3 m into."""
+    face_front = tf.rot_y(math.pi / 2)  # the item's z (out of its well) to the front
+    return [face_front @ tf.rot_z(-2 * math.pi * k / DISH_SEGMENTS)
+            for k in range(DISH_SEGMENTS)]
+
+
+SIDE_PINCH = 0.5  # a pinch on edge at most this fraction of the radius above or below mid-height
+
+
+def find_edge_spot(geo: GeometricScene, holder: str, shape: ItemShape,
+                   rng: np.random.Generator, regions: tuple[Region, ...], tries: int = 60,
+                   accept=None, back_first: bool = True, grasp: Grasp | None = None
+                   ) -> np.ndarray | None:
+    """A collision-free pose inside ``holder`` for a dish standing on edge (``edge_rotations``)
+    on one of ``regions``, or None. Within an arm's reach of the front (``DEEP_REACH``)
+    first; then the back-most (``back_first``: the next one goes in front of it, where
+    behind it the hand would have to reach past it) or the front-most. ``accept(pose)``:
+    a further test (the hand's way in, the physics check). ``grasp``: only the rotations
+    that have its pinch at the side of the rim (``SIDE_PINCH``): at the top, the palm, 20
+    cm along the closing axis, would stand 10 cm over the plate, above a 0.3 m level."""
+    frame = geo.frames[holder]
+    radius = min(shape.size[0], shape.size[1]) / 2
+    rotations = [r for r in edge_rotations() if grasp is None
+                 or abs(float((r @ grasp.item_T_grasp[:3, 3])[2])) <= SIDE_PINCH * radius]
+    depth = shape.size[2] / 2  # the dish's height is its depth now
+    for region in regions:
+        if 2 * radius + GAP > region.clearance:
+            continue
+        edge = region.center[0] + region.half[0]
+        low = frame[2, 3] + region.center[2] < LOW_LEVEL
+        rx, ry = region.half[0] - depth, region.half[1] - radius
+        if rx < 0 or ry < 0:
+            continue
+        spots = [(region.center[0] + float(rng.uniform(-rx, rx)),
+                  region.center[1] + float(rng.uniform(-ry, ry)),
+                  int(rng.integers(len(rotations)))) for _ in range(tries)]
+        spots.sort(key=lambda sp: (edge - sp[0] > DEEP_REACH[low],
+                                   round(sp[0] / 0.01) * (1 if back_first else -1)))
+        for x, y, k in spots:
+            # (the flat box at the bottom of the ring is ``radius`` from the centre)
+            pose = frame @ tf.make(rotations[k], (x, y, region.center[2] + radius + GAP))
+            if geo.collides(shape_objects(shape, pose)):
+                continue
+            if accept is not None and not accept(pose):
+                continue
+            return pose
+    return None

@@ -403,6 +403,9 @@ def _handle_end_grasps(width: float, point) -> list[Grasp]:
                  f"end-p{round(math.degrees(BOX_PITCH))}")
 
 
+# Dishes that may be put standing on edge, as a rack holds plates (``scene.find_edge_spot``):
+# not a pancake, which is food on its plate.
+STANDS_ON_EDGE = frozenset({"plate"})
 DISH_WALL = 0.01  # radial thickness of a dish's rim wall
 DISH_BASE = 0.006  # thickness of its floor
 DISH_SEGMENTS = 12  # boxes the rim wall is built from (PyBullet has no ring primitive)
