@@ -54,7 +54,7 @@ from learned.features import (
 )
 from learned.heads import NO_OBJECT
 from learned.metrics import (
-    SPLITS,
+    EVAL_SPLITS,
     EpisodeOutcome,
     load_outcomes,
     markdown_table,
@@ -477,8 +477,8 @@ def evaluate_run(run: str | Path, split: str, episodes: int, seeds: int,
     ``RUN/eval/results.json``, ``results.md`` and ``splits.png`` from every split evaluated so
     far, and ``learning_curve.png`` from the run's log.
     """
-    if split not in SPLITS:
-        raise InputError(f"unknown split {split!r}; expected one of {', '.join(SPLITS)}",
+    if split not in EVAL_SPLITS:
+        raise InputError(f"unknown split {split!r}; expected one of {', '.join(EVAL_SPLITS)}",
                          "--split")
     if episodes < 1 or seeds < 1:
         raise InputError("--episodes and --seeds must be positive")
@@ -510,7 +510,7 @@ def write_reports(eval_dir: Path, label: str) -> None:
     from learned.plots import learning_curves, split_bars
 
     summary = summarise(load_outcomes(eval_dir))
-    ordered = {s: summary[s] for s in SPLITS if s in summary}
+    ordered = {s: summary[s] for s in EVAL_SPLITS if s in summary}
     write_text_atomic(eval_dir / "results.json",
                       json.dumps(summary_to_json(ordered), indent=2) + "\n")
     write_text_atomic(eval_dir / "results.md", markdown_table({label: ordered}))

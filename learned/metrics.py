@@ -29,7 +29,12 @@ import numpy as np
 
 from symplan.atomic import write_text_atomic
 
+# The paper's four evaluation splits: what ``--split all`` and the reproduction evaluate.
 SPLITS = ("normal", "abnormal-init", "zero-shot", "abnormal-zero-shot")
+# Splits of 2-3 predicate goals (``domains/household/splits.json``), for policies trained on
+# ``train-short``: short enough that minutes of training on a CPU learn them.
+SHORT_SPLITS = ("normal-short", "zero-shot-short")
+EVAL_SPLITS = SPLITS + SHORT_SPLITS  # every split a policy can be evaluated on
 METRICS = ("success_rate", "goal_condition_success", "oracle_weighted_success")
 METRIC_LABELS = {
     "success_rate": "SR",

@@ -10,7 +10,7 @@ import csv
 from collections.abc import Mapping
 from pathlib import Path
 
-from learned.metrics import METRIC_LABELS, METRICS, SPLITS, MetricSummary
+from learned.metrics import EVAL_SPLITS, METRIC_LABELS, METRICS, MetricSummary
 
 
 def _figure(width: float, height: float):
@@ -37,7 +37,7 @@ def split_bars(rows: Mapping[str, Mapping[str, Mapping[str, MetricSummary]]], pa
 
     policies = list(rows)
     present = {s for summary in rows.values() for s in summary}
-    splits = [s for s in SPLITS if s in present] + sorted(present - set(SPLITS))
+    splits = [s for s in EVAL_SPLITS if s in present] + sorted(present - set(EVAL_SPLITS))
     fig = _figure(4.2 * len(metrics), 3.6)
     axes = fig.subplots(1, len(metrics), squeeze=False)[0]
     width = 0.8 / max(1, len(policies))

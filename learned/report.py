@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from learned.metrics import (
-    SPLITS,
+    EVAL_SPLITS,
     MetricSummary,
     load_outcomes,
     markdown_table,
@@ -54,7 +54,7 @@ def compare_runs(runs: Mapping[str, Sequence[str | Path]], out: str | Path,
         if not outcomes:
             raise InputError(f"no evaluated episodes for policy {label!r}")
         summary = summarise(outcomes, bootstrap_seed)
-        table[label] = {s: summary[s] for s in SPLITS if s in summary}
+        table[label] = {s: summary[s] for s in EVAL_SPLITS if s in summary}
     write_text_atomic(out / "comparison.md", markdown_table(table))
     write_text_atomic(out / "comparison.json",
                 json.dumps({p: summary_to_json(s) for p, s in table.items()}, indent=2) + "\n")

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from learned.metrics import METRIC_LABELS, METRICS, SPLITS, markdown_table
+from learned.metrics import EVAL_SPLITS, METRIC_LABELS, METRICS, SPLITS, markdown_table
 from learned.variants import VARIANTS, get_variant
 from symplan.atomic import write_text_atomic
 from symplan.errors import InputError
@@ -71,6 +71,7 @@ class ReproConfig:
     variants: tuple[str, ...] = tuple(VARIANTS)
     seeds: int = 3
     splits: tuple[str, ...] = SPLITS
+    train_split: str = "train"  # "train-short" with the -short evaluation splits
     train_episodes: int = 400
     val_episodes: int = 40
     collect_seed: int = 0
@@ -148,9 +149,14 @@ Progress = Callable[[str, str, int, int], None]
 def validate_config(config: ReproConfig) -> None:
     for name in config.variants:
         get_variant(name)
-    unknown = [s for s in config.splits if s not in SPLITS]
+    from symplan.world.tasks import load_splits
+
+    if config.train_split not in load_splits():
+        raise InputError(f"unknown training split {config.train_split!r}; expected one of "
+                         f"{', '.join(load_splits())}", "--train-split")
+    unknown = [s for s in config.splits if s not in EVAL_SPLITS]
     if unknown:
-        raise InputError(f"unknown split {unknown[0]!r}; expected one of {', '.join(SPLITS)}",
+        raise InputError(f"unknown split {unknown[0]!r}; expected one of {', '.join(EVAL_SPLITS)}",
                          "--splits")
     positive = ("seeds", "train_episodes", "history_window", "lid_steps", "mlp_steps",
                 "lstm_steps", "batch_size", "eval_episodes", "eval_seeds", "workers", "threads",
@@ -195,11 +201,13 @@ def _check_rerun(out: Path, config: ReproConfig) -> None:
         saved = json.loads(path.read_text())
     except json.JSONDecodeError as err:
         raise InputError(f"unreadable reproduction settings: {err}", str(path)) from None
+    # A setting added since the directory was made reads as its default there.
+    defaults = json.loads(json.dumps(ReproConfig(out=config.out).to_json()))
     differ = sorted(k for k in current if k not in RERUN_MAY_CHANGE
-                    and saved.get(k) != current.get(k))
+                    and saved.get(k, defaults[k]) != current.get(k))
     if differ:
         raise InputError("this directory holds a reproduction with other settings: "
-                         + ", ".join(f"{k}={saved.get(k)!r} (now {current.get(k)!r})"
+                         + ", ".join(f"{k}={saved.get(k, defaults[k])!r} (now {current.get(k)!r})"
                                      for k in differ)
                          + "; rerun with the same settings to continue it, or choose another "
                          "--out", str(path))
@@ -321,7 +329,7 @@ def collect_data(config: ReproConfig, progress: Progress | None, timings: dict) 
         target = out / name
         if (target / MANIFEST).is_file() and Manifest.load(target).finished:
             continue
-        collect_config = CollectConfig(split="train", episodes=episodes, seed=seed,
+        collect_config = CollectConfig(split=config.train_split, episodes=episodes, seed=seed,
                                        shard_size=max(1, min(100, -(-episodes // 4))))
         executor = make_executor(config.collect_workers)
         wall, cpu = time.perf_counter(), time.process_time()
@@ -559,11 +567,11 @@ def contrasts(table: dict, bootstrap_seed: int = 0) -> list[dict]:
     for k, (label, a, b) in enumerate(CONTRASTS):
         if a not in table or b not in table:
             continue
-        for split in SPLITS:
+        for split in EVAL_SPLITS:
             if split not in table[a] or split not in table[b]:
                 continue
             for m, metric in enumerate(METRICS):
-                rng = np.random.default_rng([bootstrap_seed, k, SPLITS.index(split), m])
+                rng = np.random.default_rng([bootstrap_seed, k, EVAL_SPLITS.index(split), m])
                 diff, low, high = difference_interval(table[a][split][metric].per_seed,
                                                       table[b][split][metric].per_seed, rng)
                 rows.append({"contrast": label, "a": a, "b": b, "split": split,

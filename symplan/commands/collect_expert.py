@@ -30,7 +30,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("domain", choices=("household",), help="the domain (household)")
     p.add_argument("--split", default="train",
-                   help="train, normal, abnormal-init, zero-shot or abnormal-zero-shot")
+                   help="a split of the domain's splits.json: train, normal, abnormal-init, "
+                   "zero-shot, abnormal-zero-shot, or the short-goal train-short, normal-short, "
+                   "zero-shot-short (default train)")
     p.add_argument("--episodes", type=int, required=True, help="number of episodes")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--seed", type=int, default=0, help="collection seed (default 0)")

@@ -16,7 +16,9 @@ EXIT_CODES_HELP = """exit codes:
 example (one worker process per usable CPU unless --workers says otherwise):
   symplan evaluate runs/s0 --split zero-shot --episodes 100 --seeds 5
 """
-SPLITS = ("normal", "abnormal-init", "zero-shot", "abnormal-zero-shot")
+SPLITS = ("normal", "abnormal-init", "zero-shot", "abnormal-zero-shot")  # what 'all' means
+# 2-3 predicate goals, for policies trained on train-short (learned.metrics.SHORT_SPLITS).
+SHORT_SPLITS = ("normal-short", "zero-shot-short")
 
 
 
@@ -31,7 +33,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("run_dir", metavar="RUN",
                    help="training run directory (or a saved policy directory)")
     p.add_argument("--split", default="normal",
-                   help=f"one of {', '.join(SPLITS)}, a comma-separated list, or 'all'")
+                   help=f"one of {', '.join(SPLITS + SHORT_SPLITS)}, a comma-separated list, "
+                   f"or 'all' ({', '.join(SPLITS)})")
     p.add_argument("--episodes", type=int, default=100, help="episodes per seed (default 100)")
     p.add_argument("--seeds", type=int, default=5, help="evaluation seeds (default 5)")
     p.add_argument("--limit", type=int, default=70, help="action limit per episode (default 70)")
@@ -54,9 +57,10 @@ def run(args: argparse.Namespace) -> int:
         if getattr(args, option) is not None and getattr(args, option) < 1:
             raise UsageError(f"--{option} must be at least 1, got {getattr(args, option)}",
                              f"--{option}")
-    unknown = [s for s in splits if s not in SPLITS]
+    unknown = [s for s in splits if s not in SPLITS + SHORT_SPLITS]
     if unknown:
-        raise UsageError(f"unknown split {unknown[0]!r}; expected one of {', '.join(SPLITS)} "
+        raise UsageError(f"unknown split {unknown[0]!r}; expected one of "
+                         f"{', '.join(SPLITS + SHORT_SPLITS)} "
                           "or 'all'", "--split")
     try:
         from tqdm import tqdm

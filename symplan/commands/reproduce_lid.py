@@ -45,7 +45,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="comma-separated policy variants (default: all twelve)")
     p.add_argument("--seeds", type=int, default=None, help="training seeds per variant (3)")
     p.add_argument("--splits", type=_names, default=None,
-                   help="comma-separated evaluation splits (default: all four)")
+                   help="comma-separated evaluation splits (default: all four; with "
+                   "--train-split train-short: normal-short,zero-shot-short)")
+    p.add_argument("--train-split", default=None,
+                   help="the split the expert data is collected on (train; train-short: "
+                   "goals of 2-3 predicates, which minutes of training learn)")
     p.add_argument("--train-episodes", type=int, default=None,
                    help="expert episodes to train on (400)")
     p.add_argument("--val-episodes", type=int, default=None,
@@ -88,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         from tqdm import tqdm
 
         from learned.backbones import minilm_path, prepare_runtime
+        from learned.metrics import SHORT_SPLITS
         from learned.reproduce import ReproConfig, replace, reproduce
     except ModuleNotFoundError as err:
         raise missing_extra("symplan reproduce-lid", "learned", err) from None
@@ -97,8 +102,12 @@ def run(args: argparse.Namespace) -> int:
         backbone = "small-gpt2"  # no pretrained model here: the scratch variants only
     steps = {f"{family}_steps": getattr(args, f"{family}_steps") or args.steps
              for family in ("lid", "mlp", "lstm")}
+    splits = args.splits
+    if splits is None and args.train_split == "train-short":
+        splits = SHORT_SPLITS  # a policy of short goals, scored on short goals
     config = replace(config, results=args.results, variants=args.variants, seeds=args.seeds,
-                     splits=args.splits, train_episodes=args.train_episodes,
+                     splits=splits, train_split=args.train_split,
+                     train_episodes=args.train_episodes,
                      val_episodes=args.val_episodes, collect_seed=args.collect_seed,
                      backbone=backbone, baseline_backbone=args.baseline_backbone,
                      batch_size=args.batch_size, history_window=args.history_window,

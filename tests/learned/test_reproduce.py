@@ -108,6 +108,26 @@ def test_a_rerun_with_other_settings_is_refused(tmp_path):
         reproduce(_quick(out))
 
 
+def test_a_short_goal_reproduction_collects_train_short_and_scores_the_short_splits(tmp_path):
+    out = tmp_path / "repro"
+    config = _quick(out, variants=("mlp-n",), seeds=1, train_episodes=2, val_episodes=0,
+                    train_split="train-short", splits=("normal-short",))
+    assert reproduce(config).status == "finished"
+    assert json.loads((out / "data" / "train" / "manifest.json").read_text())["split"] \
+        == "train-short"
+    table = json.loads((out / "results" / "comparison.json").read_text())
+    assert list(table["mlp-n"]) == ["normal-short"]
+    # A directory made before the setting existed has no train_split: it reads as "train".
+    saved = _quick(tmp_path / "old").to_json()
+    del saved["train_split"]
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "reproduce.json").write_text(json.dumps(saved))
+    with pytest.raises(InputError, match="train_split='train' \\(now 'train-short'\\)"):
+        reproduce(_quick(tmp_path / "old", train_split="train-short"))
+    with pytest.raises(InputError, match="unknown training split 'nope'"):
+        reproduce(_quick(tmp_path / "x", train_split="nope"))
+
+
 def test_builtin_backbones_skip_the_variants_that_need_pretrained_weights(tmp_path):
     keep, skipped = runnable_variants(ReproConfig(str(tmp_path), backbone="small-gpt2"))
     assert set(skipped) == {"lid", "lid-nohist", "lid-random-string", "lid-learned-goal",

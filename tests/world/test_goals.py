@@ -127,21 +127,29 @@ def test_goal_progress_counts_units(world3):
 
 def test_splits_hold_out_placements_and_a_layout():
     splits = load_splits()
-    assert set(splits) == {"train", "normal", "abnormal-init", "zero-shot", "abnormal-zero-shot"}
+    training = {"train", "train-short"}
+    assert set(splits) == training | {"normal", "abnormal-init", "zero-shot",
+                                      "abnormal-zero-shot", "normal-short", "zero-shot-short"}
     train = splits["train"]
-    assert 7 not in train.scenes and train.mode == "normal" and train.pool == "train"
+    for name in training:
+        assert 7 not in splits[name].scenes and splits[name].mode == "normal"
+        assert splits[name].pool == "train" and splits[name].seeds == train.seeds
     for name, split in splits.items():
-        if name != "train":
+        if name not in training:
             assert 7 in split.scenes
             assert split.seeds[0] >= train.seeds[1] or split.seeds[1] <= train.seeds[0]
-    evals = sorted(s.seeds for n, s in splits.items() if n != "train")
+    evals = sorted(s.seeds for n, s in splits.items() if n not in training)
     assert all(a[1] <= b[0] for a, b in zip(evals, evals[1:], strict=False))
     assert splits["zero-shot"].pool == "novel" and splits["abnormal-zero-shot"].mode == "abnormal"
     assert splits["zero-shot"].predicates == (2, 8) and splits["normal"].predicates == (2, 10)
+    for name in ("train-short", "normal-short", "zero-shot-short"):
+        assert splits[name].predicates == (2, 3) and splits[name].multiplicity == (1, 2)
+    assert splits["zero-shot-short"].pool == "novel" and splits["normal-short"].pool == "train"
 
 
 @pytest.mark.parametrize("split", ["train", "normal", "abnormal-init", "zero-shot",
-                                   "abnormal-zero-shot"])
+                                   "abnormal-zero-shot", "train-short", "normal-short",
+                                   "zero-shot-short"])
 def test_sampled_tasks_are_feasible_solvable_and_deterministic(sampler, split):
     spec = sampler.split(split)
     pool = {p.key for p in sampler.pools[spec.pool]}
