@@ -1536,30 +1536,13 @@ class Manipulator:
         on edge it stands 3 cm deep, behind a flat one or another on edge. A plate held
         otherwise (the pitched pinch it is taken off a shelf with) is set down nearby and
         taken again by such a pinch first."""
-        geo, robot = self.geo, self.robot
-        held = robot.arms[side].held
-        shape = geo.shapes[item]
+        held = self.robot.arms[side].held
+        shape = self.geo.shapes[item]
         from_above = tuple(g for g in shape.grasps if g.item_T_grasp[2, 2] < -0.99)
         if any(g is held.grasp for g in from_above):
             return self._place(item, furniture, relation, side, on_edge=True)
-        start = Pose.of(robot)
-        reasons: list[str] = []
-        for holder, regions in set_down_places(geo, robot, furniture, most=2):
-            start.restore(robot)
-            try:
-                down = self._place(item, holder, "on", side, regions=regions, light=True)
-            except PrimitiveFailure as err:
-                reasons.append(err.reason)
-                continue
-            try:
-                return self._take_again_and_place(item, furniture, relation, side, holder,
-                                                  down, grasps=from_above, on_edge=True)
-            except PrimitiveFailure as err:
-                reasons.append(err.reason)
-        start.restore(robot)
-        raise PrimitiveFailure("place", f"{item} found no way into {furniture} on edge: "
-                                        f"{_summarize(reasons)}",
-                               [f"on edge: {r}" for r in reasons])
+        return self._set_down_then_place(item, furniture, relation, side, 2, "on edge",
+                                         grasps=from_above, on_edge=True)
 
     def _place_flat(self, item: str, furniture: str, relation: str, side: str) -> Motion:
         """``place`` without standing a plate on edge."""
@@ -1622,10 +1605,17 @@ class Manipulator:
 
     def _regrasp_and_place(self, item: str, furniture: str, relation: str, side: str
                            ) -> Motion:
+        return self._set_down_then_place(item, furniture, relation, side, 1, "regrasp")
+
+    def _set_down_then_place(self, item: str, furniture: str, relation: str, side: str,
+                             places: int, label: str, **take) -> Motion:
+        """Set the held item down on one of ``places`` surfaces near ``furniture``, take it
+        again (``take``: the grasps to take it by, the put's options) and put it there: a
+        hand that holds the item the wrong way for the put changes its grasp."""
         geo, robot = self.geo, self.robot
         start = Pose.of(robot)
         reasons: list[str] = []
-        for holder, regions in set_down_places(geo, robot, furniture, most=1):
+        for holder, regions in set_down_places(geo, robot, furniture, most=places):
             start.restore(robot)
             try:
                 down = self._place(item, holder, "on", side, regions=regions, light=True)
@@ -1633,13 +1623,14 @@ class Manipulator:
                 reasons.append(err.reason)
                 continue
             try:
-                return self._take_again_and_place(item, furniture, relation, side, holder, down)
+                return self._take_again_and_place(item, furniture, relation, side, holder,
+                                                  down, **take)
             except PrimitiveFailure as err:
                 reasons.append(err.reason)
         start.restore(robot)
-        raise PrimitiveFailure("place", f"no regrasp of {item} for {furniture} worked: "
+        raise PrimitiveFailure("place", f"{label}: no way of {item} into {furniture} worked: "
                                         f"{_summarize(reasons)}",
-                               [f"regrasp: {r}" for r in reasons])
+                               [f"{label}: {r}" for r in reasons])
 
     def _take_again_and_place(self, item: str, furniture: str, relation: str, side: str,
                               holder: str, down: Motion,
