@@ -108,6 +108,11 @@ def test_cli_train_evaluate_and_reports(tmp_path, toy_data, capsys):
     assert main(["train", "--policy", "nope", "--data", str(toy_data), "--out",
                  str(tmp_path / "x")]) == 31
     assert main(["evaluate", str(tmp_path / "x"), "--split", "normal"]) == 31
+    assert main(["evaluate", str(tmp_path / "x"), "--split", "normal-short"]) == 31  # known
+    from learned.metrics import SHORT_SPLITS, SPLITS
+    from symplan.commands import evaluate as command  # keeps its own copy: no learned import
+
+    assert (command.SPLITS, command.SHORT_SPLITS) == (SPLITS, SHORT_SPLITS)
     assert main(["evaluate", str(run), "--split", "sideways"]) == 36
 
     result = evaluate_run(run, "normal", episodes=4, seeds=2, make_env=toy_env)
