@@ -128,6 +128,15 @@ def test_a_short_goal_reproduction_collects_train_short_and_scores_the_short_spl
         reproduce(_quick(tmp_path / "x", train_split="nope"))
 
 
+def test_the_cli_scores_a_train_short_reproduction_on_the_short_splits(tmp_path):
+    out = tmp_path / "r"
+    assert main(["reproduce-lid", "--out", str(out), "--quick", "--train-split", "train-short",
+                 "--variants", "mlp-n", "--seeds", "1", "--episodes", "1", "--quiet"]) == 0
+    saved = json.loads((out / "reproduce.json").read_text())
+    assert saved["train_split"] == "train-short"
+    assert saved["splits"] == ["normal-short", "zero-shot-short"]
+
+
 def test_builtin_backbones_skip_the_variants_that_need_pretrained_weights(tmp_path):
     keep, skipped = runnable_variants(ReproConfig(str(tmp_path), backbone="small-gpt2"))
     assert set(skipped) == {"lid", "lid-nohist", "lid-random-string", "lid-learned-goal",
