@@ -45,7 +45,8 @@ def test_a_short_run_on_household_data_beats_the_untrained_policy(tmp_path):
     data = tmp_path / "data"
     collect(CollectConfig(split="train-short", episodes=EPISODES, seed=0, shard_size=500), data)
     run = tmp_path / "run"
-    # Two one-thread processes where there are two cores: the same run, in half the wall time.
+    # Two one-thread processes where there are two cores: half the wall time. (A run is
+    # reproducible for a given number of processes: one process draws other dropout masks.)
     procs = 2 if (os.cpu_count() or 1) >= 2 else 1
     result = train(TrainConfig(
         policy="lid-scratch", data=str(data), out=str(run), backbone=BACKBONE, seed=0,
