@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from normal_plans import carry_out, normal_task
 
 from symplan.geometry import transforms as tf
 from symplan.geometry.executor import GroundedExecutor, check_agreement, next_put
@@ -70,25 +71,13 @@ def test_nowhere_to_set_down_fails_with_kind_hands_and_moves_nothing(world1, mon
         assert check_agreement(ex.geo, ex.robot, world1, state) == []
 
 
-def _normal(scene: int, seed: int):
-    from symplan.world import TaskSampler
-    from symplan.world.expert import oracle_plan
-
-    sampler = TaskSampler()
-    world, state, goal = sampler.initial_state(sampler.task_for("normal", scene, seed))
-    return world, state, oracle_plan(world, state, goal).plan
-
-
 def test_double_door_opens_from_beside_its_sweep_when_a_table_is_behind():
     """Scene 1: the kitchen table stands 0.95 m in front of cabinet_1, so the robot cannot
     back out of its two leaves' sweep; it opens them standing beside the sweep."""
-    world, state, plan = _normal(1, 1026978)
+    world, state, plan = normal_task(1, 1026978)
     assert plan[2] == "(open cabinet_1)"
     with GroundedExecutor(world, state, seed=3) as ex:
-        for action in plan[:3]:
-            step, state = ex.step(state, action)
-            assert step.ok, (action, step.reason)
-            assert step.disagreements == [], (action, step.disagreements)
+        state = carry_out(ex, state, plan[:3])
         assert ex.geo.is_open("cabinet_1")
         stances = door_stances(ex.geo, ex.robot, "cabinet_1")
         # Every stance keeps the robot's travel box out of the leaves' sweep.

@@ -8,21 +8,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from normal_plans import carry_out, normal_task
 
 from symplan.geometry import transforms as tf
 from symplan.geometry.executor import GroundedExecutor, check_agreement
 from symplan.geometry.furniture import OPEN_ANGLE
 from symplan.geometry.motion import BaseChecker
 from symplan.geometry.primitives import travel_extent
-
-
-def _normal(scene: int, seed: int):
-    from symplan.world import TaskSampler
-    from symplan.world.expert import oracle_plan
-
-    sampler = TaskSampler()
-    world, state, goal = sampler.initial_state(sampler.task_for("normal", scene, seed))
-    return world, state, oracle_plan(world, state, goal).plan
 
 
 def _reaches_front(ex: GroundedExecutor, furniture: str, step: float = 0.05) -> bool:
@@ -65,13 +57,10 @@ def test_leaves_fold_back_so_the_robot_gets_in_front_past_a_table():
     opened from beside their sweep. Square, a leaf's tip leaves 0.43 m to the table, less
     than the robot's 0.56 m chassis, and the robot cannot get in front of the opening;
     folded back past square, beside the piece, the leaves leave it the way in."""
-    world, state, plan = _normal(1, 1026978)
+    world, state, plan = normal_task(1, 1026978)
     assert plan[2] == "(open cabinet_1)"
     with GroundedExecutor(world, state, seed=3) as ex:
-        for action in plan[:3]:
-            step, state = ex.step(state, action)
-            assert step.ok, (action, step.reason)
-            assert step.disagreements == [], (action, step.disagreements)
+        state = carry_out(ex, state, plan[:3])
         geo = ex.geo
         leaves = geo.models["cabinet_1"].leaves
         angles = geo.doors["cabinet_1"].angles
@@ -88,21 +77,16 @@ def test_leaves_fold_back_so_the_robot_gets_in_front_past_a_table():
 def test_a_neighbours_folded_leaf_is_pushed_back_to_square_before_a_door_opens():
     """Folded back, cabinet_1's leaf lies in the sweep of cabinet_2's leaf beside it: opening
     cabinet_2 pushes it back to square first; cabinet_1 stays open."""
-    world, state, plan = _normal(1, 1026978)
+    world, state, plan = normal_task(1, 1026978)
     with GroundedExecutor(world, state, seed=3) as ex:
         geo = ex.geo
-        for action in plan[:3]:
-            step, state = ex.step(state, action)
-            assert step.ok, (action, step.reason)
+        state = carry_out(ex, state, plan[:3], agree=False)
         folded = [k for k, (a, leaf) in enumerate(zip(geo.doors["cabinet_1"].angles,
                                                       geo.models["cabinet_1"].leaves,
                                                       strict=True))
                   if a > leaf.open_angle + 1e-6]
         assert folded
-        for action in ("(walk cabinet_2 cabinet_1)", "(open cabinet_2)"):
-            step, state = ex.step(state, action)
-            assert step.ok, (action, step.reason)
-            assert step.disagreements == [], (action, step.disagreements)
+        state = carry_out(ex, state, ("(walk cabinet_2 cabinet_1)", "(open cabinet_2)"))
         assert geo.is_open("cabinet_1") and geo.is_open("cabinet_2")
         assert min(geo.doors["cabinet_1"].angles) >= OPEN_ANGLE - 1e-9
         assert not [p for p in geo.interpenetrations() if "cabinet_1" in p or "cabinet_2" in p]
